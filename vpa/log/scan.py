@@ -1,0 +1,110 @@
+"""Sequential scan of any MCAP file into memory, tolerant of a cut-off tail on request.
+
+The one read path of the container layer: the episode reader, ``vpa info`` and recovery all
+use it. A scan never raises anything but :class:`LogReadError`.
+"""
+
+from __future__ import annotations
+
+import io
+import struct
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from mcap.exceptions import McapError
+from mcap.records import Attachment, Channel, DataEnd, Footer, Header, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+
+from vpa.errors import LogReadError
+
+MAGIC = b"\x89MCAP0\r\n"
+
+
+@dataclass
+class Scan:
+    """Everything a scan found, in file order.
+
+    Attributes:
+        path: the file scanned.
+        header: the Header record (None when the file ended before it).
+        schemas / channels: by id (the summary section's copies merged in).
+        messages: every Message record, in file order.
+        metadata / attachments: in file order.
+        complete: True when the scan reached the footer and closing magic.
+        error: why the scan stopped early (empty when complete).
+        size_bytes: file size.
+    """
+
+    path: Path
+    header: Header | None = None
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    channels: dict[int, Channel] = field(default_factory=dict)
+    messages: list[Message] = field(default_factory=list)
+    metadata: list[Metadata] = field(default_factory=list)
+    attachments: list[Attachment] = field(default_factory=list)
+    complete: bool = False
+    data_end: bool = False
+    error: str = ""
+    size_bytes: int = 0
+
+    def topic_of(self, channel_id: int) -> str:
+        """Topic of a channel id ('' when the channel record is missing)."""
+        ch = self.channels.get(channel_id)
+        return ch.topic if ch else ""
+
+    def metadata_named(self, name: str) -> list[dict[str, str]]:
+        """The records of every metadata entry called ``name``, in file order."""
+        return [dict(m.metadata) for m in self.metadata if m.name == name]
+
+
+def scan(path: str | Path, *, allow_truncated: bool = False) -> Scan:
+    """Read every record of an MCAP file.
+
+    Args:
+        path: the file.
+        allow_truncated: keep what was read when the file is cut short or its tail is garbage
+            (for ``.partial`` files and recovery) instead of raising.
+
+    Returns:
+        The records found.
+
+    Raises:
+        LogReadError: not an MCAP file, unreadable, or (unless ``allow_truncated``) cut short.
+    """
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except OSError as exc:
+        raise LogReadError(f"{p}: cannot read ({exc.strerror or exc})") from exc
+    out = Scan(path=p, size_bytes=len(data))
+    if not data.startswith(MAGIC):
+        what = "empty file" if not data else f"starts with {data[:8]!r}"
+        raise LogReadError(f"{p}: not an MCAP file ({what}); expected the MCAP magic")
+    reader = StreamReader(io.BytesIO(data), validate_crcs=True)
+    try:
+        for rec in reader.records:
+            if isinstance(rec, Message):
+                out.messages.append(rec)
+            elif isinstance(rec, Schema):
+                out.schemas.setdefault(rec.id, rec)
+            elif isinstance(rec, Channel):
+                out.channels.setdefault(rec.id, rec)
+            elif isinstance(rec, Metadata):
+                out.metadata.append(rec)
+            elif isinstance(rec, Attachment):
+                out.attachments.append(rec)
+            elif isinstance(rec, Header):
+                out.header = rec
+            elif isinstance(rec, DataEnd):
+                out.data_end = True
+            elif isinstance(rec, Footer):
+                pass
+        out.complete = True
+    except (McapError, ValueError, struct.error, EOFError, MemoryError, IndexError,
+            KeyError, UnicodeDecodeError, OverflowError) as exc:
+        out.error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+        if not allow_truncated:
+            raise LogReadError(f"{p}: MCAP file is cut short or corrupt after "
+                               f"{len(out.messages)} messages ({out.error}); if it is a crashed "
+                               f"recording, run `vpa recover`") from exc
+    return out
