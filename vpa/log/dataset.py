@@ -1,0 +1,32 @@
+"""Dataset folders: a folder of episode files, nothing else required.
+
+``DIR/<id>.mcap`` are episodes; ``DIR/<id>.mcap.partial`` are unfinished recordings (never
+data); ``DIR/index/`` is a rebuildable projection (see ``vpa build``). Any other file is
+ignored.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from vpa.constants import EPISODE_SUFFIX, PARTIAL_SUFFIX
+from vpa.errors import DatasetError
+
+
+def _folder(folder: str | Path) -> Path:
+    p = Path(folder)
+    if not p.is_dir():
+        raise DatasetError(f"{p}: not a dataset folder (no such directory)")
+    return p
+
+
+def list_episodes(folder: str | Path) -> list[Path]:
+    """Finished episode files of a dataset folder, sorted by name."""
+    return sorted(q for q in _folder(folder).iterdir()
+                  if q.name.endswith(EPISODE_SUFFIX) and q.is_file())
+
+
+def list_partials(folder: str | Path) -> list[Path]:
+    """Unfinished (``.partial``) recordings of a dataset folder, sorted by name."""
+    return sorted(q for q in _folder(folder).iterdir()
+                  if q.name.endswith(PARTIAL_SUFFIX) and q.is_file())
