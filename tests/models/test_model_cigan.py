@@ -1,0 +1,230 @@
+"""Causal InfoGAN / C3IGAN: shapes, compositing, schedules, switches, losses, training, I/O."""
+
+from __future__ import annotations
+
+import io
+import json
+
+import pytest
+import torch
+from torch.nn.utils import parametrize
+
+from vpa.errors import ModelError
+from vpa.models.cigan import (
+    CIGAN,
+    CIGANConfig,
+    composite,
+    d_loss,
+    g_loss,
+    info_weight,
+    instance_noise_std,
+)
+
+B = 6
+MODES = {
+    "blocks": {"channels": 3, "z_dim": 2},
+    "rope_no_z": {"channels": 1, "z_dim": 0},
+    "c3igan": {"channels": 1, "z_dim": 0, "context": True},
+    "c3igan_rgb_z": {"channels": 3, "z_dim": 2, "context": True},
+}
+
+
+def make(**overrides: object) -> CIGAN:
+    torch.manual_seed(0)
+    return CIGAN(CIGANConfig.preset("debug", **overrides))
+
+
+def images(c: int, seed: int, n: int = B) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    return torch.rand(n, c, 64, 64, generator=g) * 2 - 1
+
+
+def batch_for(model: CIGAN) -> dict[str, torch.Tensor]:
+    c = model.config.channels
+    batch = {"obs": images(c, 1), "next_obs": images(c, 2)}
+    if model.config.context:
+        batch["context"] = images(c, 3)
+    return batch
+
+
+@pytest.mark.parametrize("mode", sorted(MODES))
+def test_shapes_every_mode(mode: str) -> None:
+    model = make(**MODES[mode])
+    cfg = model.config
+    s = model.sample_prior(B)
+    s2 = model.sample_next(s, 5)
+    assert s.shape == (B, cfg.s_dim)
+    assert s2.shape == (B, 5, cfg.s_dim)
+    context = images(cfg.channels, 3) if cfg.context else None
+    o, o2 = model.generate(s, s2[:, 0], context=context)
+    assert o.shape == o2.shape == (B, cfg.channels, 64, 64)
+    assert o.min() >= -1 and o.max() <= 1
+    assert model.encode_q(o).shape == (B, cfg.s_dim)
+    assert model.discriminate(o, o2).shape == (B,)
+
+
+def test_z_dim_zero_drops_noise() -> None:
+    model = make(channels=1, z_dim=0).eval()
+    s = model.sample_prior(B)
+    first = model.generate(s, s)[0]
+    again = model.generate(s, s)[0]  # no noise: the same latents give the same images
+    assert torch.equal(first, again)
+    assert model.generator.net[0].in_channels == 2 * model.config.s_dim
+    with pytest.raises(ModelError, match=r"generate\(z\)"):
+        model.generate(s, s, z=torch.zeros(B, 3))
+
+
+def test_noise_changes_images_when_z_dim_positive() -> None:
+    model = make(channels=3, z_dim=2).eval()
+    s = model.sample_prior(B)
+    assert not torch.equal(model.generate(s, s)[0], model.generate(s, s)[0])
+
+
+def test_context_is_composited_onto_the_obstacles() -> None:
+    model = make(**MODES["c3igan"]).eval()
+    s = model.sample_prior(B)
+    context = images(1, 5)
+    o, o2 = model.generate(s, s, context=context)
+    # Adding non-negative intensity can only brighten the obstacles image.
+    assert bool((o >= context - 1e-6).all()) and bool((o2 >= context - 1e-6).all())
+    white = torch.ones(B, 1, 64, 64)
+    assert torch.equal(model.generate(s, s, context=white)[0], white)
+    raw = model.generator(s, s, torch.zeros(B, 0), context)
+    assert torch.allclose(torch.cat([o, o2], 1), composite(raw, context))
+
+
+def test_context_required_iff_configured() -> None:
+    s = torch.zeros(2, 4)
+    with pytest.raises(ModelError, match="needs a context image"):
+        make(context=True).generate(s, s)
+    with pytest.raises(ModelError, match="takes no context"):
+        make().generate(s, s, context=images(3, 0, 2))
+
+
+def test_wrong_image_shape_is_refused() -> None:
+    with pytest.raises(ModelError, match=r"expected shape \(B, 3, 64, 64\), got \(2, 1, 64, 64\)"):
+        make().encode_q(torch.zeros(2, 1, 64, 64))
+
+
+def test_info_weight_schedule() -> None:
+    cfg = CIGANConfig.preset("debug")
+    got = [info_weight(cfg, e) for e in (0, 4, 5, 9, 10, 44, 45, 200)]
+    assert got == [0.01, 0.01, 0.02, 0.02, 0.03, 0.09, 0.1, 0.1]
+    assert CIGAN(cfg).info_weight(12) == 0.03
+    capped = CIGANConfig.preset("debug", info_weight_max=0.05)
+    assert info_weight(capped, 100) == 0.05
+
+
+def test_instance_noise_anneals_and_switches_off() -> None:
+    cfg = CIGANConfig.preset("debug", instance_noise_start=0.2, instance_noise_anneal_epochs=10)
+    assert [instance_noise_std(cfg, e) for e in (0, 5, 10, 20)] == [0.2, 0.1, 0.0, 0.0]
+    off = CIGANConfig.preset("debug", instance_noise=False)
+    assert instance_noise_std(off, 0) == 0.0
+
+
+@pytest.mark.parametrize("on", [True, False])
+def test_spectral_norm_switch(on: bool) -> None:
+    model = make(spectral_norm=on)
+    convs = [m for m in model.discriminator.modules() if isinstance(m, torch.nn.Conv2d)]
+    assert len(convs) == 5
+    assert all(parametrize.is_parametrized(m, "weight") == on for m in convs)
+    keys = model.discriminator.state_dict().keys()
+    assert any("parametrizations" in k for k in keys) == on
+    others = [model.generator, model.posterior]  # only D is normalised
+    assert not any(parametrize.is_parametrized(m) for o in others for m in o.modules())
+
+
+def test_label_smoothing_switch_changes_only_the_real_term() -> None:
+    values = {}
+    for smooth in (True, False):
+        model = make(label_smoothing=smooth, instance_noise=False)
+        values[smooth] = d_loss(model, batch_for(model), generator=torch.Generator().manual_seed(0))
+    assert not torch.allclose(values[True]["d_real"], values[False]["d_real"])
+    assert torch.allclose(values[True]["d_fake"], values[False]["d_fake"])
+
+
+@pytest.mark.parametrize("mode", sorted(MODES))
+def test_losses_are_finite(mode: str) -> None:
+    model = make(**MODES[mode])
+    batch = batch_for(model)
+    for out in (d_loss(model, batch, epoch=3), g_loss(model, batch, epoch=3)):
+        assert all(bool(torch.isfinite(v).all()) for v in out.values()), out
+    assert g_loss(model, batch, epoch=12)["info_weight"].item() == pytest.approx(0.03)
+
+
+def test_g_loss_leaves_no_gradient_on_d() -> None:
+    model = make()
+    g_loss(model, batch_for(model))["loss"].backward()
+    assert all(p.grad is None for p in model.discriminator_parameters())
+    assert all(p.requires_grad for p in model.discriminator_parameters())
+    assert any(p.grad is not None for p in model.posterior.parameters())
+    assert any(p.grad is not None for p in model.transition.parameters())
+
+
+def test_missing_batch_key_is_named() -> None:
+    model = make(context=True)
+    with pytest.raises(ModelError, match=r"d_loss: batch lacks \['context'\]"):
+        d_loss(model, {"obs": images(3, 0), "next_obs": images(3, 1)})
+
+
+def test_info_and_transition_losses_decrease() -> None:
+    model = make(**MODES["c3igan_rgb_z"])
+    batch = batch_for(model)
+    opt = torch.optim.Adam(model.generator_parameters(), lr=2e-3)
+
+    def step(train: bool) -> dict[str, torch.Tensor]:
+        out = g_loss(model, batch, epoch=40, generator=torch.Generator().manual_seed(7))
+        if train:
+            opt.zero_grad()
+            out["loss"].backward()
+            opt.step()
+        return out
+
+    before = step(False)
+    for _ in range(30):
+        step(True)
+    after = step(False)
+    assert after["q_nll"] < before["q_nll"] - 1.0
+    assert after["transition"] < before["transition"]
+
+
+def test_d_loss_decreases_on_a_fixed_batch() -> None:
+    model = make()
+    batch = batch_for(model)
+    opt = torch.optim.Adam(model.discriminator_parameters(), lr=2e-3)
+    losses = []
+    for _ in range(30):
+        out = d_loss(model, batch, generator=torch.Generator().manual_seed(3))
+        opt.zero_grad()
+        out["loss"].backward()
+        opt.step()
+        losses.append(out["loss"].item())
+    assert losses[-1] < 0.8 * losses[0]
+
+
+def test_state_dict_round_trip_gives_identical_outputs() -> None:
+    model = make(**MODES["c3igan_rgb_z"])
+    g_loss(model, batch_for(model))["loss"].backward()  # touch spectral-norm buffers too
+    buf = io.BytesIO()
+    torch.save(model.state_dict(), buf)
+    buf.seek(0)
+    saved = json.loads(json.dumps(model.config.to_dict()))
+    fresh = CIGAN(CIGANConfig.from_dict(saved))
+    fresh.load_state_dict(torch.load(buf, weights_only=True))
+    model.eval()
+    fresh.eval()
+    s, z, ctx = torch.randn(B, 4), torch.randn(B, 2), images(3, 9)
+    for a, b in zip(model.generate(s, s, z, ctx), fresh.generate(s, s, z, ctx), strict=True):
+        assert torch.equal(a, b)
+    o = images(3, 4)
+    assert torch.equal(model.discriminate(o, o), fresh.discriminate(o, o))
+    assert torch.equal(model.encode_q(o), fresh.encode_q(o))
+    rngs = [torch.Generator().manual_seed(1) for _ in range(2)]
+    assert torch.equal(
+        model.sample_next(s, 3, generator=rngs[0]), fresh.sample_next(s, 3, generator=rngs[1])
+    )
+
+
+def test_config_validation_reports_every_problem() -> None:
+    with pytest.raises(ModelError, match=r"s_dim must be >= 1.*z_dim must be >= 0"):
+        CIGANConfig.preset("debug", s_dim=0, z_dim=-1)

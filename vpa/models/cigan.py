@@ -1,0 +1,474 @@
+"""Causal InfoGAN (CIGAN) and its context-conditional form C3IGAN (paper, sections III-B, IV-A).
+
+Shape legend:
+    B batch, C image channels (3 block domains, 1 rope), S latent state size, Z noise size
+    (0 = no noise, as for the rope), E context embedding size, W base width, N samples.
+    o, o2     (B, C, 64, 64)   an observation pair (o2 is o')
+    pair      (B, 2C, 64, 64)  o and o2 stacked on channels: what G emits and D judges
+    s, s2     (B, S)           s ~ P(s) = N(0, I), s2 ~ P(s'|s) = N(s + delta(s), sigma(s)^2)
+    z         (B, Z)           z ~ N(0, I)
+    context   (B, C, 64, 64)   the obstacles alone (C3IGAN only)
+
+C3IGAN: G also reads an embedding of the context and draws only the movable object; its
+output is added to the context pixel-wise (in [0, 1] intensity, then back to [-1, 1], so
+that two dark backgrounds do not add up to "darker than black") and clamped before D and Q
+see it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Iterator
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from vpa.errors import ModelError
+from vpa.models.common import (
+    CONTEXT,
+    NEXT_OBS,
+    OBS,
+    Batch,
+    ConfigBase,
+    Losses,
+    Rng,
+    check_images,
+    check_positive,
+    check_vectors,
+    down_stack,
+    frozen,
+    mlp,
+    require,
+    standard_normal,
+    up_stack,
+    widths,
+)
+
+
+# --- blocks --------------------------------------------------------------------------------
+class Transition(nn.Module):
+    """Latent dynamics P(s'|s) = N(s + delta(s), diag sigma(s)^2), delta and sigma learned."""
+
+    def __init__(
+        self, s_dim: int, hidden: tuple[int, ...], max_delta: float, std_range: tuple[float, float]
+    ):
+        super().__init__()
+        self.net = mlp(s_dim, hidden, 2 * s_dim)
+        self.max_delta = max_delta
+        self.min_std, self.max_std = std_range
+
+    def forward(self, s: Tensor) -> tuple[Tensor, Tensor]:
+        """Return (delta, sigma), each (B, S); both bounded so a bad step cannot blow up G."""
+        raw_delta, raw_std = self.net(s).chunk(2, dim=1)  # (B, 2S) -> 2 x (B, S)
+        delta = self.max_delta * torch.tanh(raw_delta)
+        std = self.min_std + (self.max_std - self.min_std) * torch.sigmoid(raw_std)
+        return delta, std
+
+    def rsample(self, s: Tensor, n: int, generator: Rng = None) -> Tensor:
+        """Reparametrised samples s' ~ P(s'|s): (B, S) -> (B, n, S)."""
+        delta, std = self(s)
+        eps = standard_normal((s.shape[0], n, s.shape[1]), s, generator)  # (B, n, S)
+        return (s + delta).unsqueeze(1) + std.unsqueeze(1) * eps  # (B, 1, S) + (B, n, S)
+
+    def log_prob(self, s: Tensor, s2: Tensor) -> Tensor:
+        """log P(s2|s) summed over latent dimensions: (B, S), (B, S) -> (B,)."""
+        delta, std = self(s)
+        return _gaussian_log_prob(s2, s + delta, std.log())
+
+
+class Posterior(nn.Module):
+    """Q(s|o): a diagonal Gaussian over s from one image (the CIGAN posterior network)."""
+
+    def __init__(self, channels: int, width: int, hidden: int, s_dim: int):
+        super().__init__()
+        self.trunk = down_stack(channels, widths(width))  # (B, C, 64, 64) -> (B, 8W, 4, 4)
+        self.head = nn.Sequential(
+            nn.Conv2d(8 * width, hidden, 4, bias=False), nn.BatchNorm2d(hidden), nn.LeakyReLU(0.2)
+        )  # (B, 8W, 4, 4) -> (B, H, 1, 1)
+        self.out = nn.Linear(hidden, 2 * s_dim)
+
+    def forward(self, o: Tensor) -> tuple[Tensor, Tensor]:
+        """Return (mean, log_std), each (B, S)."""
+        h = self.head(self.trunk(o)).flatten(1)  # (B, H, 1, 1) -> (B, H)
+        mean, log_std = self.out(h).chunk(2, dim=1)  # (B, 2S) -> 2 x (B, S)
+        return mean, log_std.clamp(-5.0, 2.0)
+
+    def log_prob(self, o: Tensor, s: Tensor) -> Tensor:
+        """log Q(s|o) summed over latent dimensions: (B, C, 64, 64), (B, S) -> (B,)."""
+        mean, log_std = self(o)
+        return _gaussian_log_prob(s, mean, log_std)
+
+
+class Generator(nn.Module):
+    """G(z, s, s' [, context]) -> pair (B, 2C, 64, 64), before any compositing."""
+
+    def __init__(self, cfg: CIGANConfig):
+        super().__init__()
+        self.context_encoder: nn.Module | None = None
+        in_features = cfg.z_dim + 2 * cfg.s_dim
+        if cfg.context:
+            # (B, C, 64, 64) -> (B, 8W', 4, 4) -> (B, 8W' * 16) -> (B, E)
+            self.context_encoder = nn.Sequential(
+                down_stack(cfg.channels, widths(cfg.context_width)),
+                nn.Flatten(),
+                nn.Linear(8 * cfg.context_width * 16, cfg.context_dim),
+            )
+            in_features += cfg.context_dim
+        self.net = up_stack(in_features, widths(cfg.width)[::-1], 2 * cfg.channels)
+
+    def forward(self, s: Tensor, s2: Tensor, z: Tensor, context: Tensor | None) -> Tensor:
+        """Return the raw pair (B, 2C, 64, 64) in [-1, 1]."""
+        parts = [z, s, s2]
+        if self.context_encoder is not None and context is not None:
+            parts.append(self.context_encoder(context))  # (B, E)
+        code = torch.cat(parts, dim=1)[:, :, None, None]  # (B, Z+2S[+E]) -> (B, Z+2S[+E], 1, 1)
+        return self.net(code)  # (B, 2C, 64, 64)
+
+
+class PairDiscriminator(nn.Module):
+    """D(o, o'): a logit that the pair is a real transition."""
+
+    def __init__(self, channels: int, width: int, batchnorm: bool, spectral_norm: bool):
+        super().__init__()
+        self.trunk = down_stack(
+            2 * channels, widths(width), batchnorm=batchnorm, spectral_norm=spectral_norm
+        )
+        out = nn.Conv2d(8 * width, 1, 4)  # (B, 8W, 4, 4) -> (B, 1, 1, 1)
+        self.out = nn.utils.parametrizations.spectral_norm(out) if spectral_norm else out
+
+    def forward(self, o: Tensor, o2: Tensor) -> Tensor:
+        """Return logits (B,)."""
+        pair = torch.cat([o, o2], dim=1)  # (B, 2C, 64, 64)
+        return self.out(self.trunk(pair)).flatten()  # (B, 1, 1, 1) -> (B,)
+
+
+def _gaussian_log_prob(x: Tensor, mean: Tensor, log_std: Tensor) -> Tensor:
+    # (B, S) -> (B,): diagonal Gaussian density, summed over dimensions.
+    return (-0.5 * ((x - mean) / log_std.exp()) ** 2 - log_std - 0.5 * math.log(2 * math.pi)).sum(1)
+
+
+def composite(raw: Tensor, context: Tensor) -> Tensor:
+    """Add generated pixels to the context in [0, 1] intensity: (B, kC, 64, 64), (B, C, 64, 64).
+
+    ``raw`` may hold k images on its channels (a pair: k = 2); each is added to the context.
+    """
+    k = raw.shape[1] // context.shape[1]
+    backdrop = context.repeat(1, k, 1, 1)  # (B, C, 64, 64) -> (B, kC, 64, 64)
+    # ((raw+1)/2 + (ctx+1)/2) * 2 - 1 = raw + ctx + 1, clamped to the image range.
+    return (raw + backdrop + 1.0).clamp(-1.0, 1.0)
+
+
+# --- config --------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class CIGANConfig(ConfigBase):
+    """Sizes, switches and loss weights of a (C3)IGAN. Defaults: the appendix rope model."""
+
+    channels: int = 1
+    """C: image channels (3 block domains, 1 rope)."""
+    s_dim: int = 10
+    """S: latent state size (10 in the paper's rope model)."""
+    z_dim: int = 0
+    """Z: noise size; 0 drops z, as the paper does for the rope."""
+    width: int = 128
+    """W: D and Q use (W, 2W, 4W, 8W) filters, G (8W, 4W, 2W, W); 64 blocks, 128 rope."""
+    posterior_hidden: int = 128
+    """Width of Q's last hidden layer (as in the CIGAN code)."""
+    transition_hidden: tuple[int, ...] = (64, 64)
+    """Hidden widths of the transition MLP giving delta(s) and sigma(s)."""
+    max_delta: float = 0.5
+    """Bound on |delta| per dimension (tanh-scaled), a safety net beside the magnitude loss."""
+    min_std: float = 1e-3
+    """Lower bound on sigma(s) per dimension (keeps log P(s'|s) finite)."""
+    max_std: float = 0.5
+    """Upper bound on sigma(s) per dimension."""
+    context: bool = False
+    """C3IGAN: condition G on the context image and composite its output onto the context."""
+    context_width: int = 32
+    """Base width of the context encoder's conv stack (unused unless ``context``)."""
+    context_dim: int = 32
+    """E: context embedding size fed to G (unused unless ``context``)."""
+    d_batchnorm: bool = True
+    """BatchNorm in D after every convolution (appendix table)."""
+    spectral_norm: bool = True
+    """Spectral normalisation on every convolution of D (appendix)."""
+    instance_noise: bool = True
+    """Add Gaussian noise to every image D sees (appendix)."""
+    instance_noise_start: float = 0.1
+    """Instance noise std at epoch 0 (in [-1, 1] pixel units)."""
+    instance_noise_anneal_epochs: int = 50
+    """Epochs over which the instance noise std falls linearly to 0."""
+    label_smoothing: bool = True
+    """One-sided label smoothing: real pairs get target ``real_label`` in D's loss."""
+    real_label: float = 0.9
+    """Target of real pairs when ``label_smoothing`` is on."""
+    info_weight_start: float = 0.01
+    """lambda at epoch 0 (appendix: 0.01)."""
+    info_weight_step: float = 0.01
+    """lambda increment (appendix: +0.01 ...)."""
+    info_weight_every: int = 5
+    """... every this many epochs (appendix: 5)."""
+    info_weight_max: float = 0.1
+    """Cap on lambda (appendix: 0.1 on the blocks; higher hurt image quality)."""
+    transition_weight: float = 0.1
+    """Weight of the loss on |delta| and sigma (CIGAN code: transw = 0.1)."""
+
+    def problems(self) -> list[str]:
+        """Every invalid field value."""
+        sizes: tuple[str, ...] = (
+            "channels",
+            "s_dim",
+            "width",
+            "posterior_hidden",
+            "transition_hidden",
+        )
+        sizes += (
+            "context_width",
+            "context_dim",
+            "info_weight_every",
+            "instance_noise_anneal_epochs",
+        )
+        found = check_positive(self, sizes)
+        if self.z_dim < 0:
+            found.append(f"z_dim must be >= 0, got {self.z_dim}")
+        if not 0 < self.min_std < self.max_std or self.max_delta <= 0:
+            found.append("need 0 < min_std < max_std and max_delta > 0, got "
+                         f"{self.min_std}, {self.max_std}, {self.max_delta}")  # fmt: skip
+        if not 0.5 < self.real_label <= 1.0:
+            found.append(f"real_label must be in (0.5, 1], got {self.real_label}")
+        weights = (self.info_weight_start, self.info_weight_step, self.info_weight_max)
+        if min(*weights, self.instance_noise_start, self.transition_weight) < 0:
+            found.append("info weights, instance_noise_start and transition_weight must be >= 0")
+        return found
+
+
+PRESETS: dict[str, CIGANConfig] = {
+    # Tiny: a forward + backward takes milliseconds (tests, CI).
+    "debug": CIGANConfig(channels=3, s_dim=4, z_dim=2, width=4, posterior_hidden=8,
+                         transition_hidden=(8,), context_width=2, context_dim=4),
+    # Trains on a 2-core CPU in minutes on 64x64 images; rope jobs override channels/z_dim.
+    "small": CIGANConfig(channels=3, s_dim=10, z_dim=2, width=16, posterior_hidden=32,
+                         transition_hidden=(32, 32), context_width=8, context_dim=16),
+    # Appendix table III: the rope model (filters 128..1024, S = 10, no z, one channel).
+    "paper": CIGANConfig(),
+    # The block domains: half the rope filters; S and Z as in the Causal InfoGAN code (7, 2).
+    "paper_blocks": CIGANConfig(channels=3, s_dim=7, z_dim=2, width=64),
+}  # fmt: skip
+CIGANConfig.PRESET_TABLE = PRESETS
+
+
+def info_weight(config: CIGANConfig, epoch: int) -> float:
+    """lambda(epoch): ``start`` raised by ``step`` every ``every`` epochs, capped at ``max``."""
+    steps = epoch // config.info_weight_every
+    raised = config.info_weight_start + config.info_weight_step * steps
+    return round(min(config.info_weight_max, raised), 10)  # round: 0.01 * k float noise
+
+
+def instance_noise_std(config: CIGANConfig, epoch: int) -> float:
+    """Instance noise std at ``epoch``: linear from ``instance_noise_start`` to 0, or 0 if off."""
+    if not config.instance_noise:
+        return 0.0
+    return config.instance_noise_start * max(0.0, 1.0 - epoch / config.instance_noise_anneal_epochs)
+
+
+# --- model ---------------------------------------------------------------------------------
+class CIGAN(nn.Module):
+    """Causal InfoGAN; C3IGAN when ``config.context``.
+
+    Train G, Q and the transition with one optimiser (``generator_parameters``) on
+    ``g_loss``, and D with another (``discriminator_parameters``) on ``d_loss``; the CIGAN
+    code uses Adam, lr 2e-4, betas (0.5, 0.999).
+    """
+
+    def __init__(self, config: CIGANConfig):
+        super().__init__()
+        self.config = config
+        c = config
+        self.generator = Generator(c)
+        self.discriminator = PairDiscriminator(c.channels, c.width, c.d_batchnorm, c.spectral_norm)
+        self.posterior = Posterior(c.channels, c.width, c.posterior_hidden, c.s_dim)
+        self.transition = Transition(
+            c.s_dim, c.transition_hidden, c.max_delta, (c.min_std, c.max_std)
+        )
+
+    def generator_parameters(self) -> Iterator[nn.Parameter]:
+        """Parameters of G (incl. the context encoder), Q and the transition."""
+        for module in (self.generator, self.posterior, self.transition):
+            yield from module.parameters()
+
+    def discriminator_parameters(self) -> Iterator[nn.Parameter]:
+        """Parameters of D."""
+        return self.discriminator.parameters()
+
+    def info_weight(self, epoch: int) -> float:
+        """Weight lambda of the information term at ``epoch`` (see ``info_weight``)."""
+        return info_weight(self.config, epoch)
+
+    def sample_prior(self, n: int, *, generator: Rng = None) -> Tensor:
+        """n states s ~ N(0, I): (n, S)."""
+        return standard_normal((n, self.config.s_dim), self._like(), generator)
+
+    def sample_next(self, s: Tensor, n: int, *, generator: Rng = None) -> Tensor:
+        """n samples of s' ~ P(s'|s) for every s: (B, S) -> (B, n, S).
+
+        Raises:
+            ModelError: ``s`` is not (B, S).
+        """
+        check_vectors(s, self.config.s_dim, "sample_next(s)")
+        return self.transition.rsample(s, n, generator)
+
+    def encode_q(self, o: Tensor) -> Tensor:
+        """Mean of Q(s|o): (B, C, 64, 64) -> (B, S). Call in eval mode for single images."""
+        check_images(o, self.config.channels, "encode_q(o)")
+        return self.posterior(o)[0]
+
+    def generate(
+        self,
+        s: Tensor,
+        s2: Tensor,
+        z: Tensor | None = None,
+        context: Tensor | None = None,
+        *,
+        generator: Rng = None,
+    ) -> tuple[Tensor, Tensor]:
+        """Imagine an observation pair (o, o') for latent states (s, s').
+
+        Args:
+            s: (B, S) current latent state.
+            s2: (B, S) next latent state.
+            z: (B, Z) noise, drawn from N(0, I) when None; with Z = 0 pass None.
+            context: (B, C, 64, 64) obstacles image; required iff ``config.context``.
+            generator: random source for z.
+
+        Returns:
+            (o, o2), each (B, C, 64, 64) in [-1, 1]; composited onto the context in C3IGAN.
+
+        Raises:
+            ModelError: wrong shapes, or a context given/missing against ``config.context``.
+        """
+        c = self.config
+        check_vectors(s, c.s_dim, "generate(s)")
+        check_vectors(s2, c.s_dim, "generate(s2)")
+        if z is None:
+            z = standard_normal((s.shape[0], c.z_dim), s, generator)
+        check_vectors(z, c.z_dim, "generate(z)")
+        if c.context != (context is not None):
+            need = "needs a context image" if c.context else "takes no context"
+            raise ModelError(f"generate: this model {need} (CIGANConfig.context={c.context})")
+        if context is not None:
+            check_images(context, c.channels, "generate(context)")
+        pair = self.generator(s, s2, z, context)  # (B, 2C, 64, 64)
+        if context is not None:
+            pair = composite(pair, context)
+        o, o2 = pair.split(c.channels, dim=1)  # (B, 2C, 64, 64) -> 2 x (B, C, 64, 64)
+        return o, o2
+
+    def discriminate(self, o: Tensor, o2: Tensor) -> Tensor:
+        """D's logits that (o, o') is a real transition: 2 x (B, C, 64, 64) -> (B,)."""
+        check_images(o, self.config.channels, "discriminate(o)")
+        check_images(o2, self.config.channels, "discriminate(o2)")
+        return self.discriminator(o, o2)
+
+    def _like(self) -> Tensor:
+        return next(self.transition.parameters())
+
+
+# --- losses --------------------------------------------------------------------------------
+def d_loss(model: CIGAN, batch: Batch, *, epoch: int = 0, generator: Rng = None) -> Losses:
+    """Discriminator loss on real pairs and freshly generated ones (G is not updated).
+
+    Args:
+        model: the CIGAN.
+        batch: ``obs``, ``next_obs`` (B, C, 64, 64); ``context`` too in C3IGAN.
+        epoch: current epoch (anneals instance noise).
+        generator: random source for latents, noise and instance noise.
+
+    Returns:
+        ``loss`` (to minimise over D), ``d_real``, ``d_fake``, ``p_real``, ``p_fake``.
+
+    Raises:
+        ModelError: the batch lacks a key.
+    """
+    cfg = model.config
+    require(batch, [OBS, NEXT_OBS] + ([CONTEXT] if cfg.context else []), "d_loss")
+    real_o, real_o2 = batch[OBS], batch[NEXT_OBS]
+    context = batch[CONTEXT] if cfg.context else None
+    with torch.no_grad():
+        fake_o, fake_o2, _, _ = _imagine(model, real_o.shape[0], context, generator)
+    std = instance_noise_std(cfg, epoch)
+    real = model.discriminate(_noisy(real_o, std, generator), _noisy(real_o2, std, generator))
+    fake = model.discriminate(_noisy(fake_o, std, generator), _noisy(fake_o2, std, generator))
+    real_target = cfg.real_label if cfg.label_smoothing else 1.0
+    loss_real = F.binary_cross_entropy_with_logits(real, torch.full_like(real, real_target))
+    loss_fake = F.binary_cross_entropy_with_logits(fake, torch.zeros_like(fake))
+    return {
+        "loss": loss_real + loss_fake,
+        "d_real": loss_real.detach(),
+        "d_fake": loss_fake.detach(),
+        "p_real": torch.sigmoid(real).mean().detach(),
+        "p_fake": torch.sigmoid(fake).mean().detach(),
+    }
+
+
+def g_loss(model: CIGAN, batch: Batch, *, epoch: int = 0, generator: Rng = None) -> Losses:
+    """Generator + posterior + transition loss: GAN + lambda * info + w_T * transition.
+
+    Args:
+        model: the CIGAN.
+        batch: ``obs`` (B, C, 64, 64) sets the batch size; ``context`` in C3IGAN.
+        epoch: current epoch (sets lambda and the instance noise).
+        generator: random source for latents, noise and instance noise.
+
+    Returns:
+        ``loss`` (to minimise over G, Q, transition), ``gan`` (non-saturating),
+        ``info`` (minus the mutual-information lower bound), ``q_nll`` (-log Q on s and s'),
+        ``transition`` (mean of sum |delta| + sum sigma), ``info_weight``.
+
+    Raises:
+        ModelError: the batch lacks a key.
+    """
+    cfg = model.config
+    require(batch, [OBS] + ([CONTEXT] if cfg.context else []), "g_loss")
+    context = batch[CONTEXT] if cfg.context else None
+    o, o2, s, s2 = _imagine(model, batch[OBS].shape[0], context, generator)
+    std = instance_noise_std(cfg, epoch)
+    with frozen(model.discriminator):  # G's step must not leave gradients on D
+        fake = model.discriminate(_noisy(o, std, generator), _noisy(o2, std, generator))
+    gan = F.binary_cross_entropy_with_logits(fake, torch.ones_like(fake))  # non-saturating
+
+    # Lower bound on I(s, s'; o, o') with Q(s, s'|o, o') = Q(s|o) Q(s'|o'):
+    #   I >= E[log Q(s|o) + log Q(s'|o')] + H(s) + H(s'|s),
+    # H(s'|s) estimated by -log P(s'|s) at the sampled s' (it depends on the learned sigma).
+    log_q = model.posterior.log_prob(o, s) + model.posterior.log_prob(o2, s2)  # (B,)
+    zeros = torch.zeros_like(s)  # P(s) = N(0, I): its term is constant, kept for the value
+    log_p = _gaussian_log_prob(s, zeros, zeros) + model.transition.log_prob(s, s2)  # (B,)
+    info = (log_p - log_q).mean()
+
+    # Locality of the latent dynamics (paper, IV-B): keep |delta| and sigma small.
+    delta, sigma = model.transition(s)
+    transition = (delta.abs().sum(1) + sigma.sum(1)).mean()
+
+    weight = info_weight(cfg, epoch)
+    return {
+        "loss": gan + weight * info + cfg.transition_weight * transition,
+        "gan": gan.detach(),
+        "info": info.detach(),
+        "q_nll": -log_q.mean().detach(),
+        "transition": transition.detach(),
+        "info_weight": torch.tensor(weight),
+    }
+
+
+def _imagine(
+    model: CIGAN, n: int, context: Tensor | None, generator: Rng
+) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    # s ~ P(s), s' ~ P(s'|s) reparametrised (the transition learns through G and Q).
+    s = model.sample_prior(n, generator=generator)  # (B, S)
+    s2 = model.transition.rsample(s, 1, generator)[:, 0]  # (B, 1, S) -> (B, S)
+    o, o2 = model.generate(s, s2, None, context, generator=generator)
+    return o, o2, s, s2
+
+
+def _noisy(x: Tensor, std: float, generator: Rng) -> Tensor:
+    return x + std * standard_normal(x.shape, x, generator) if std > 0 else x

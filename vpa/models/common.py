@@ -1,0 +1,295 @@
+"""What every model file shares: batch keys, config plumbing, input checks, the DCGAN blocks.
+
+Shape legend: B batch, C image channels, W base width, H hidden width. Images are float
+tensors in [-1, 1], (B, C, 64, 64).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+from collections.abc import Iterator, Mapping, Sequence
+from typing import Any, ClassVar, Final, Self
+
+import torch
+from torch import Tensor, nn
+from torch.nn.utils.parametrizations import spectral_norm as _spectral_norm
+
+from vpa.errors import ModelError
+
+# --- batch keys the loss functions read (the data layer fills them) ---------------------------
+OBS: Final = "obs"  # (B, C, 64, 64) observation o
+NEXT_OBS: Final = "next_obs"  # (B, C, 64, 64) observation o' one step later
+CONTEXT: Final = "context"  # (B, C, 64, 64) the obstacles alone (C3IGAN)
+ACTION: Final = "action"  # (B, A) continuous action parts, in env units
+ACTION_CHOICE: Final = "action_choice"  # (B,) int64 discrete part (which block)
+GEN_OBS: Final = "gen_obs"  # (B, C, 64, 64) generated o (classifier negatives)
+GEN_NEXT_OBS: Final = "gen_next_obs"  # (B, C, 64, 64) generated o'
+STATE: Final = "state"  # (B, S) vector state: true positions or a VAE embedding
+GOAL: Final = "goal"  # (B, S) goal in the same space
+REWARD: Final = "reward"  # (B,)
+NEXT_STATE: Final = "next_state"  # (B, S)
+DONE: Final = "done"  # (B,) 1.0 where the episode ended at next_state
+TARGET: Final = "target"  # (B,) precomputed Bellman target (fitted Q-iteration)
+
+Rng = torch.Generator | None  # random source, on the device of the tensors it draws beside
+Batch = Mapping[str, Tensor]  # what a loss function reads: batch key -> tensor
+Losses = dict[str, Tensor]  # what it returns: "loss" (to minimise) and logged scalars
+
+IMAGE_SIZE: Final = 64
+
+
+# --- config plumbing ---------------------------------------------------------------------------
+class ConfigBase:
+    """Mixin for the frozen config dataclasses: dict round trip, presets, validation.
+
+    Subclasses are frozen dataclasses, set ``PRESET_TABLE`` (name -> config) after the class
+    body, and implement ``problems()``.
+    """
+
+    PRESET_TABLE: ClassVar[Mapping[str, Any]] = {}
+
+    def __post_init__(self) -> None:
+        found = self.type_problems() or self.problems()
+        if found:
+            raise ModelError(f"{type(self).__name__}: " + "; ".join(found))
+
+    def type_problems(self) -> list[str]:
+        """Fields whose value is not of the default's type (ints pass for floats)."""
+        found = []
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            value, default = getattr(self, f.name), f.default
+            ok = _same_kind(value, default)
+            if ok and isinstance(default, tuple) and default:
+                ok = all(_same_kind(v, default[0]) for v in value)
+            if not ok:
+                found.append(f"{f.name} must be like {default!r}, got {value!r}")
+        return found
+
+    def problems(self) -> list[str]:
+        """Every problem with the field values, so that all are reported at once."""
+        return []
+
+    def to_dict(self) -> dict[str, Any]:
+        """The config as a JSON-able dict (tuples become lists under ``json.dumps``)."""
+        return dataclasses.asdict(self)  # type: ignore[call-overload]
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> Self:
+        """Rebuild a config from ``to_dict()`` output (or its JSON round trip).
+
+        Args:
+            data: field name -> value; missing fields take their defaults.
+
+        Returns:
+            The config.
+
+        Raises:
+            ModelError: a key is not a field, or a value is invalid.
+        """
+        check_keys(cls, data)
+        return cls(**{k: _tuples(v) for k, v in data.items()})
+
+    @classmethod
+    def preset(cls, name: str, **overrides: Any) -> Self:
+        """A named preset with some fields replaced.
+
+        Args:
+            name: one of ``PRESET_TABLE``.
+            **overrides: field name -> value.
+
+        Returns:
+            The config.
+
+        Raises:
+            ModelError: unknown preset or field, or an invalid value.
+        """
+        if name not in cls.PRESET_TABLE:
+            raise ModelError(
+                f"{cls.__name__}: unknown preset {name!r}; presets are {sorted(cls.PRESET_TABLE)!r}"
+            )
+        check_keys(cls, overrides)
+        base = cls.PRESET_TABLE[name]
+        return dataclasses.replace(base, **{k: _tuples(v) for k, v in overrides.items()})
+
+
+def _same_kind(value: Any, default: Any) -> bool:
+    if isinstance(default, bool) or isinstance(value, bool):
+        return isinstance(value, bool) and isinstance(default, bool)
+    if isinstance(default, float):
+        return isinstance(value, int | float)
+    return isinstance(value, type(default))
+
+
+def check_keys(cls: type, data: Mapping[str, Any]) -> None:
+    """Raise ModelError naming every key of ``data`` that is not a field of ``cls``."""
+    allowed = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(data) - set(allowed))
+    if unknown:
+        raise ModelError(
+            f"{cls.__name__}: unknown config key(s) {unknown!r}; allowed keys are {allowed!r}"
+        )
+
+
+def _tuples(value: Any) -> Any:
+    # JSON turns tuples into lists; frozen configs keep tuples so they stay hashable.
+    return tuple(_tuples(v) for v in value) if isinstance(value, list) else value
+
+
+def check_positive(config: object, names: Sequence[str]) -> list[str]:
+    """Problems with size fields (ints, or tuples of ints) of ``config`` that are below 1."""
+    found = []
+    for name in names:
+        value = getattr(config, name)
+        for v in value if isinstance(value, tuple) else (value,):
+            if v < 1:
+                found.append(f"{name} must be >= 1 (every entry), got {value}")
+                break
+    return found
+
+
+def check_range(low: Sequence[float], high: Sequence[float], dim: int, what: str) -> list[str]:
+    """Problems with an action range of ``dim`` entries (empty list when it is valid)."""
+    found = []
+    if len(low) != dim or len(high) != dim:
+        found.append(
+            f"{what}: action_low/action_high need {dim} entries, got {len(low)} and {len(high)}"
+        )
+    elif any(h <= lo for lo, h in zip(low, high, strict=True)):
+        found.append(f"{what}: action_high {list(high)} must exceed action_low {list(low)}")
+    return found
+
+
+# --- input checks ------------------------------------------------------------------------------
+def check_images(x: Tensor, channels: int, name: str) -> None:
+    """Raise ModelError unless ``x`` is (B, channels, 64, 64).
+
+    Raises:
+        ModelError: wrong rank, channel count or image size.
+    """
+    want = (channels, IMAGE_SIZE, IMAGE_SIZE)
+    if x.dim() != 4 or tuple(x.shape[1:]) != want:
+        raise ModelError(f"{name}: expected shape (B, {channels}, 64, 64), got {tuple(x.shape)}")
+
+
+def check_vectors(x: Tensor, dim: int, name: str) -> None:
+    """Raise ModelError unless ``x`` is (B, dim)."""
+    if x.dim() != 2 or x.shape[1] != dim:
+        raise ModelError(f"{name}: expected shape (B, {dim}), got {tuple(x.shape)}")
+
+
+def require(batch: Mapping[str, Tensor], keys: Sequence[str], what: str) -> None:
+    """Raise ModelError naming every key of ``keys`` missing from ``batch``."""
+    missing = [k for k in keys if k not in batch]
+    if missing:
+        raise ModelError(f"{what}: batch lacks {missing!r}; it has {sorted(batch)!r}")
+
+
+# --- DCGAN blocks ------------------------------------------------------------------------------
+def _init(layer: nn.Module) -> nn.Module:
+    # DCGAN initialisation (as in the Causal InfoGAN code): N(0, 0.02) convs, N(1, 0.02) BN.
+    if isinstance(layer, nn.Conv2d | nn.ConvTranspose2d | nn.Linear):
+        nn.init.normal_(layer.weight, 0.0, 0.02)
+        if layer.bias is not None:
+            nn.init.zeros_(layer.bias)
+    elif isinstance(layer, nn.BatchNorm2d):
+        nn.init.normal_(layer.weight, 1.0, 0.02)
+        nn.init.zeros_(layer.bias)
+    return layer
+
+
+def down_stack(
+    in_channels: int,
+    widths: Sequence[int],
+    *,
+    batchnorm: bool = True,
+    spectral_norm: bool = False,
+    dropout: float = 0.0,
+    dcgan_init: bool = True,
+) -> nn.Sequential:
+    """Stride-2 4x4 convolutions, LeakyReLU(0.2): (B, in, 64, 64) -> (B, widths[-1], 4, 4).
+
+    Args:
+        in_channels: input channels.
+        widths: output channels per layer (four layers take 64x64 to 4x4).
+        batchnorm: BatchNorm after every convolution.
+        spectral_norm: wrap every convolution in spectral normalisation.
+        dropout: dropout probability after every activation (0 disables).
+        dcgan_init: N(0, 0.02) weights (GAN parts); False keeps PyTorch's default, which
+            keeps the signal alive through a stack without BatchNorm.
+
+    Returns:
+        The stack.
+    """
+    layers: list[nn.Module] = []
+    prev = in_channels
+    for width in widths:
+        conv: nn.Module = nn.Conv2d(prev, width, 4, 2, 1, bias=not batchnorm)
+        conv = _init(conv) if dcgan_init else conv
+        layers.append(_spectral_norm(conv) if spectral_norm else conv)
+        if batchnorm:
+            layers.append(_init(nn.BatchNorm2d(width)))
+        layers.append(nn.LeakyReLU(0.2))
+        if dropout > 0:
+            layers.append(nn.Dropout(dropout))
+        prev = width
+    return nn.Sequential(*layers)
+
+
+def up_stack(in_features: int, widths: Sequence[int], out_channels: int) -> nn.Sequential:
+    """DCGAN decoder: (B, in, 1, 1) -> (B, out_channels, 64, 64) in [-1, 1].
+
+    A 4x4 transposed convolution takes 1x1 to 4x4, then one stride-2 layer per width after the
+    first and a last one to ``out_channels`` (five layers in all for four widths), each with
+    BatchNorm and LeakyReLU(0.2), the last with Tanh.
+    """
+    layers: list[nn.Module] = []
+    prev = in_features
+    for i, width in enumerate(widths):
+        stride, pad = (1, 0) if i == 0 else (2, 1)
+        layers += [
+            _init(nn.ConvTranspose2d(prev, width, 4, stride, pad, bias=False)),
+            _init(nn.BatchNorm2d(width)),
+            nn.LeakyReLU(0.2),
+        ]
+        prev = width
+    layers += [_init(nn.ConvTranspose2d(prev, out_channels, 4, 2, 1)), nn.Tanh()]
+    return nn.Sequential(*layers)
+
+
+def mlp(in_features: int, hidden: Sequence[int], out_features: int) -> nn.Sequential:
+    """Linear layers with ReLU between them: (B, in) -> (B, out)."""
+    layers: list[nn.Module] = []
+    prev = in_features
+    for width in hidden:
+        layers += [nn.Linear(prev, width), nn.ReLU()]
+        prev = width
+    layers.append(nn.Linear(prev, out_features))
+    return nn.Sequential(*layers)
+
+
+def widths(base: int) -> tuple[int, int, int, int]:
+    """Channel widths of a four-layer stack from base width W: (W, 2W, 4W, 8W)."""
+    return (base, 2 * base, 4 * base, 8 * base)
+
+
+def n_params(module: nn.Module) -> int:
+    """Number of trainable parameters."""
+    return sum(p.numel() for p in module.parameters() if p.requires_grad)
+
+
+def standard_normal(shape: Sequence[int], like: Tensor, generator: Rng) -> Tensor:
+    """N(0, I) noise of ``shape`` on ``like``'s device and dtype."""
+    return torch.randn(*shape, generator=generator, device=like.device, dtype=like.dtype)
+
+
+@contextlib.contextmanager
+def frozen(module: nn.Module) -> Iterator[None]:
+    """Within the block, ``module``'s parameters take no gradient (inputs still do)."""
+    flags = [p.requires_grad for p in module.parameters()]
+    module.requires_grad_(False)
+    try:
+        yield
+    finally:
+        for p, flag in zip(module.parameters(), flags, strict=True):
+            p.requires_grad_(flag)
