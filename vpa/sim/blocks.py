@@ -21,9 +21,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-import pybullet as p
 
 from vpa.errors import SimError
+from vpa.sim._bullet import p
 from vpa.sim.base import Env, FloatArray, ImageArray, connect_direct
 from vpa.sim.render import (
     IMAGE_SIZE_PX,

@@ -33,9 +33,9 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-import pybullet as p
 
 from vpa.errors import SimError
+from vpa.sim._bullet import p
 
 IMAGE_SIZE_PX = 64
 """Side of every observation image, in pixels."""

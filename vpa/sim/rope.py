@@ -32,9 +32,9 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-import pybullet as p
 
 from vpa.errors import SimError
+from vpa.sim._bullet import p
 from vpa.sim.base import (
     Env,
     FloatArray,

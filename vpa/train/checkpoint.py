@@ -1,0 +1,77 @@
+"""Checkpoints: tensors and plain values only, loaded with ``weights_only=True``.
+
+A checkpoint is data, never code: model and optimiser state dicts, the epoch and step, and
+the model config as a dict (to rebuild the architecture through the model registry).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+from vpa.errors import ModelError
+from vpa.models.registry import build_model
+
+CKPT_DIR = "checkpoints"
+LAST = "last.pt"
+
+
+def save(path: Path, *, model_name: str, model: nn.Module,
+         optimizers: dict[str, torch.optim.Optimizer], epoch: int, step: int) -> None:
+    """Write a checkpoint atomically (temp file, fsync, rename)."""
+    payload = {
+        "format": 1,
+        "model_name": model_name,
+        "model_config": model.config.to_dict(),  # type: ignore[union-attr,operator]
+        "model": model.state_dict(),
+        "optimizers": {k: o.state_dict() for k, o in optimizers.items()},
+        "epoch": epoch,
+        "step": step,
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        torch.save(payload, f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def load(path: Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
+    """Read a checkpoint (never unpickles code).
+
+    Raises:
+        ModelError: missing, truncated or not a vpa checkpoint.
+    """
+    if not path.is_file():
+        raise ModelError(f"{path}: no checkpoint; train first (`vpa train ...`)")
+    try:
+        payload = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as exc:  # torch raises assorted errors on a bad file
+        raise ModelError(f"{path}: not a readable vpa checkpoint ({exc})") from exc
+    if not isinstance(payload, dict) or payload.get("format") != 1:
+        raise ModelError(f"{path}: not a vpa checkpoint (format 1)")
+    return payload
+
+
+def load_model(path: str | Path, map_location: str | torch.device = "cpu") -> nn.Module:
+    """Rebuild a model from a checkpoint file or a run directory (its last checkpoint).
+
+    Raises:
+        ModelError: no checkpoint, or it does not match its config.
+    """
+    p = Path(path)
+    if p.is_dir():
+        p = p / CKPT_DIR / LAST
+    payload = load(p, map_location)
+    model = build_model(payload["model_name"], payload["model_config"])
+    try:
+        model.load_state_dict(payload["model"])
+    except RuntimeError as exc:
+        raise ModelError(f"{p}: weights do not match the saved config: {exc}") from exc
+    model.eval()
+    return model

@@ -1,0 +1,348 @@
+"""One job per model: what data it needs, its optimisers, its step, its evaluation.
+
+The trainer (``vpa/train/trainer.py``) is shared; a job only holds the per-model algorithm:
+``step`` is the update (marked apart from the plumbing), ``evaluate`` the held-out figures the
+issue asks for, ``samples`` a picture to look at.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from vpa.errors import TrainError
+from vpa.models import cigan as cigan_mod
+from vpa.models import classifier as clf_mod
+from vpa.models import inverse as inv_mod
+from vpa.models import vae as vae_mod
+from vpa.models.common import ACTION, ACTION_CHOICE, CONTEXT, GEN_NEXT_OBS, GEN_OBS, NEXT_OBS, OBS
+from vpa.models.registry import make_config, make_model
+from vpa.train.config import TrainConfig
+from vpa.train.data import TrainData
+
+
+class Job(ABC):
+    """A model's training recipe."""
+
+    name: str
+    #: which sample set the job trains on: ``pairs`` (all streams) or ``labelled``
+    samples_kind: str = "pairs"
+
+    def __init__(self, cfg: TrainConfig, data: TrainData, device: torch.device) -> None:
+        self.cfg = cfg
+        self.data = data
+        self.device = device
+        self.check_data()
+        overrides = self.default_overrides()
+        overrides.update(cfg.model_overrides)
+        self.model: nn.Module = make_model(self.name, cfg.preset, **overrides).to(device)
+
+    def check_data(self) -> None:  # noqa: B027 - optional hook
+        """Raise TrainError when the dataset lacks what the model needs."""
+
+    def default_overrides(self) -> dict[str, Any]:
+        """Model config fields filled in from the dataset."""
+        return {"channels": self.data.channels}
+
+    def optimizers(self) -> dict[str, torch.optim.Optimizer]:
+        """The job's optimisers by name."""
+        return {"main": self._adam(self.model.parameters())}
+
+    def _adam(self, params: Iterator[nn.Parameter]) -> torch.optim.Optimizer:
+        return torch.optim.Adam(params, lr=self.cfg.lr, betas=(self.cfg.beta1, self.cfg.beta2))
+
+    def batches(self, split: str, epoch: int) -> Iterator[dict[str, Tensor]]:
+        """Batches of one epoch of ``split``, in an order fixed by (seed, epoch)."""
+        rng = np.random.default_rng([self.cfg.seed, epoch, 0 if split == "train" else 1])
+        cap = self.cfg.max_steps_per_epoch if split == "train" else 0
+        yield from self.data.batches(self.samples_kind, split, self.cfg.batch_size, rng,
+                                     max_batches=cap, device=self.device)
+
+    @abstractmethod
+    def step(self, batch: dict[str, Tensor], opt: dict[str, torch.optim.Optimizer], epoch: int,
+             gen: torch.Generator) -> dict[str, float]:
+        """One optimisation step; returns logged scalars."""
+
+    def evaluate(self, epoch: int, gen: torch.Generator) -> dict[str, float]:
+        """Held-out figures (default: mean of the main loss over the validation split)."""
+        return {}
+
+    def samples(self, epoch: int, gen: torch.Generator) -> np.ndarray | None:
+        """A uint8 (H, W, 3) picture of what the model does now, or None."""
+        return None
+
+
+def _single_step(model: nn.Module, loss_fn: Any, batch: dict[str, Tensor],
+                 opt: torch.optim.Optimizer, **kw: Any) -> dict[str, float]:
+    out = loss_fn(model, batch, **kw)
+    opt.zero_grad(set_to_none=True)
+    out["loss"].backward()
+    opt.step()
+    return {k: float(v.detach()) for k, v in out.items()}
+
+
+def to_uint8(images: Tensor) -> np.ndarray:
+    """(B, C, H, W) in [-1, 1] → (B, H, W, 3) uint8."""
+    x = ((images.detach().clamp(-1, 1) + 1) * 127.5).round().to(torch.uint8).cpu().numpy()
+    x = x.transpose(0, 2, 3, 1)
+    return np.repeat(x, 3, axis=3) if x.shape[3] == 1 else x
+
+
+def grid(rows: list[np.ndarray], pad: int = 2) -> np.ndarray:
+    """Tile rows of (N, H, W, 3) images into one picture."""
+    n = max(r.shape[0] for r in rows)
+    h, w = rows[0].shape[1:3]
+    out = np.full((len(rows) * (h + pad) + pad, n * (w + pad) + pad, 3), 255, np.uint8)
+    for i, r in enumerate(rows):
+        for j in range(r.shape[0]):
+            y, x = pad + i * (h + pad), pad + j * (w + pad)
+            out[y:y + h, x:x + w] = r[j]
+    return out
+
+
+# --- CIGAN / C3IGAN --------------------------------------------------------------------------
+class CiganJob(Job):
+    """Causal InfoGAN on observation pairs from every stream."""
+
+    name = "cigan"
+
+    def check_data(self) -> None:
+        if self.cfg.model_overrides.get("context") and not self.data.has_context:
+            raise TrainError(f"{self.cfg.dataset}: C3IGAN (context=true) needs context images "
+                             "(/observation/context) and this dataset has none; record a domain "
+                             "with obstacles or train without context")
+
+    def default_overrides(self) -> dict[str, Any]:
+        # C3IGAN when the obstacles change between episodes (rope-moving, random walls).
+        out = {"channels": self.data.channels, "context": self.data.context_varies}
+        if self.data.channels == 1:
+            out["z_dim"] = 0  # the paper drops z for the (one-channel) rope
+        return out
+
+    def optimizers(self) -> dict[str, torch.optim.Optimizer]:
+        m = self.model
+        assert isinstance(m, cigan_mod.CIGAN)
+        return {"d": self._adam(m.discriminator_parameters()),
+                "g": self._adam(m.generator_parameters())}
+
+    def step(self, batch: dict[str, Tensor], opt: dict[str, torch.optim.Optimizer], epoch: int,
+             gen: torch.Generator) -> dict[str, float]:
+        m = self.model
+        # --- algorithm: one D update on real vs generated pairs, then one G/Q/T update ----
+        d = cigan_mod.d_loss(m, batch, epoch=epoch, generator=gen)  # type: ignore[arg-type]
+        opt["d"].zero_grad(set_to_none=True)
+        d["loss"].backward()
+        opt["d"].step()
+        g = cigan_mod.g_loss(m, batch, epoch=epoch, generator=gen)  # type: ignore[arg-type]
+        opt["g"].zero_grad(set_to_none=True)
+        g["loss"].backward()
+        opt["g"].step()
+        # --- plumbing ---------------------------------------------------------------------
+        out = {f"d_{k}" if not k.startswith("d_") else k: float(v.detach()) for k, v in d.items()}
+        out.update({f"g_{k}": float(v.detach()) for k, v in g.items()})
+        return out
+
+    @torch.no_grad()
+    def evaluate(self, epoch: int, gen: torch.Generator) -> dict[str, float]:
+        """Q(s|o) round trip: |s − Q(G(s))| on prior samples, and Q on real held-out pairs."""
+        m = self.model
+        assert isinstance(m, cigan_mod.CIGAN)
+        m.eval()
+        errs, real_steps = [], []
+        for batch in self.batches("val", epoch):
+            n = batch[OBS].shape[0]
+            s = m.sample_prior(n, generator=gen)
+            s2 = m.sample_next(s, 1, generator=gen)[:, 0]
+            ctx = batch.get(CONTEXT) if m.config.context else None
+            o, _ = m.generate(s, s2, context=ctx, generator=gen)
+            errs.append((m.encode_q(o) - s).norm(dim=1))
+            # distance in latent space of real one-step pairs (the planner's step size)
+            real_steps.append((m.encode_q(batch[NEXT_OBS]) - m.encode_q(batch[OBS])).norm(dim=1))
+            if len(errs) >= 8:
+                break
+        m.train()
+        if not errs:
+            return {}
+        e = torch.cat(errs)
+        r = torch.cat(real_steps)
+        return {"q_roundtrip_l2": float(e.mean()), "prior_norm": float(np.sqrt(m.config.s_dim)),
+                "real_step_latent_l2": float(r.mean())}
+
+    @torch.no_grad()
+    def samples(self, epoch: int, gen: torch.Generator) -> np.ndarray | None:
+        m = self.model
+        assert isinstance(m, cigan_mod.CIGAN)
+        m.eval()
+        fixed = torch.Generator(device=self.device).manual_seed(self.cfg.seed)
+        n = 8
+        s = m.sample_prior(n, generator=fixed)
+        s2 = m.sample_next(s, 1, generator=fixed)[:, 0]
+        ctx = None
+        if m.config.context:
+            val = next(iter(self.batches("val", 0)), None) or next(iter(self.batches("train", 0)))
+            ctx = val[CONTEXT][:1].expand(n, -1, -1, -1)
+        o, o2 = m.generate(s, s2, context=ctx, generator=fixed)
+        m.train()
+        return grid([to_uint8(o), to_uint8(o2)])
+
+
+# --- inverse model ---------------------------------------------------------------------------
+class InverseJob(Job):
+    """M(o, o′) → u on labelled transitions only."""
+
+    name = "inverse"
+    samples_kind = "labelled"
+
+    def check_data(self) -> None:
+        if not self.data.has_labelled:
+            raise TrainError(f"{self.cfg.dataset}: the inverse model needs labelled episodes "
+                             "(observations with actions) and this dataset has none; record "
+                             "with a random-poke spec or convert a bag with --action-topic")
+
+    def default_overrides(self) -> dict[str, Any]:
+        low, high = self.data.action_low, self.data.action_high
+        out: dict[str, Any] = {"channels": self.data.channels,
+                               "action_low": tuple(low), "action_high": tuple(high)}
+        n = len(low)
+        out["head_dims"] = (2, 2) if n == 4 else (n,)
+        out["n_choices"] = self.data.n_choices
+        return out
+
+    def step(self, batch: dict[str, Tensor], opt: dict[str, torch.optim.Optimizer], epoch: int,
+             gen: torch.Generator) -> dict[str, float]:
+        return _single_step(self.model, inv_mod.losses, batch, opt["main"])
+
+    @torch.no_grad()
+    def evaluate(self, epoch: int, gen: torch.Generator) -> dict[str, float]:
+        """Held-out action error (env units) against predicting the training mean action."""
+        m = self.model
+        assert isinstance(m, inv_mod.InverseModel)
+        m.eval()
+        se, se_mean, correct, n = 0.0, 0.0, 0, 0
+        mean = torch.as_tensor(self.data.action_mean, dtype=torch.float32, device=self.device)
+        for batch in self.batches("val", epoch):
+            out = m(batch[OBS], batch[NEXT_OBS])
+            a = batch[ACTION]
+            se += float(((out.action - a) ** 2).sum())
+            se_mean += float(((mean - a) ** 2).sum())
+            if out.choice_logits is not None and ACTION_CHOICE in batch:
+                correct += int((out.choice_logits.argmax(1) == batch[ACTION_CHOICE]).sum())
+            n += a.shape[0]
+        m.train()
+        if n == 0:
+            return {}
+        dims = mean.shape[0]
+        res = {"action_rmse": (se / (n * dims)) ** 0.5,
+               "mean_action_rmse": (se_mean / (n * dims)) ** 0.5}
+        if self.data.n_choices:
+            res["choice_accuracy"] = correct / n
+        return res
+
+
+# --- transition classifier -------------------------------------------------------------------
+class ClassifierJob(Job):
+    """c(o, o′): real one-step pairs (perturbed) vs random and generated pairs."""
+
+    name = "classifier"
+
+    def __init__(self, cfg: TrainConfig, data: TrainData, device: torch.device) -> None:
+        super().__init__(cfg, data, device)
+        self.generator_model: cigan_mod.CIGAN | None = None
+        if cfg.cigan_model:
+            from vpa.train.checkpoint import load_model
+
+            g = load_model(cfg.cigan_model, map_location=device)
+            if not isinstance(g, cigan_mod.CIGAN):
+                raise TrainError(f"{cfg.cigan_model}: not a CIGAN run")
+            self.generator_model = g
+
+    def _with_generated(self, batch: dict[str, Tensor], gen: torch.Generator) -> dict[str, Tensor]:
+        g = self.generator_model
+        if g is None:
+            return batch
+        with torch.no_grad():
+            n = batch[OBS].shape[0]
+            s = g.sample_prior(n, generator=gen)
+            s2 = g.sample_next(s, 1, generator=gen)[:, 0]
+            ctx = batch.get(CONTEXT) if g.config.context else None
+            o, o2 = g.generate(s, s2, context=ctx, generator=gen)
+        return {**batch, GEN_OBS: o, GEN_NEXT_OBS: o2}
+
+    def step(self, batch: dict[str, Tensor], opt: dict[str, torch.optim.Optimizer], epoch: int,
+             gen: torch.Generator) -> dict[str, float]:
+        return _single_step(self.model, clf_mod.losses, self._with_generated(batch, gen),
+                            opt["main"], generator=gen)
+
+    @torch.no_grad()
+    def evaluate(self, epoch: int, gen: torch.Generator) -> dict[str, float]:
+        """Accuracy on held-out real pairs (positives) vs shuffled pairs (negatives)."""
+        m = self.model
+        assert isinstance(m, clf_mod.TransitionClassifier)
+        m.eval()
+        tp = tn = n = 0
+        for batch in self.batches("val", epoch):
+            o, o2 = batch[OBS], batch[NEXT_OBS]
+            if o.shape[0] < 2:
+                continue
+            neg_o, neg_o2 = clf_mod.shuffled_pairs(o, o2, generator=gen)
+            tp += int((m.prob(o, o2) > 0.5).sum())
+            tn += int((m.prob(neg_o, neg_o2) <= 0.5).sum())
+            n += o.shape[0]
+        m.train()
+        return {"accuracy": (tp + tn) / (2 * n), "tpr": tp / n, "tnr": tn / n} if n else {}
+
+
+# --- VAE -------------------------------------------------------------------------------------
+class VaeJob(Job):
+    """VAE on every frame (the batch-RL baseline's image embedding)."""
+
+    name = "vae"
+
+    def step(self, batch: dict[str, Tensor], opt: dict[str, torch.optim.Optimizer], epoch: int,
+             gen: torch.Generator) -> dict[str, float]:
+        return _single_step(self.model, vae_mod.losses, batch, opt["main"], generator=gen)
+
+    @torch.no_grad()
+    def evaluate(self, epoch: int, gen: torch.Generator) -> dict[str, float]:
+        m = self.model
+        assert isinstance(m, vae_mod.VAE)
+        m.eval()
+        se, n = 0.0, 0
+        for batch in self.batches("val", epoch):
+            recon = m.decode(m.embed(batch[OBS]))
+            se += float(((recon - batch[OBS]) ** 2).mean(dim=(1, 2, 3)).sum())
+            n += batch[OBS].shape[0]
+        m.train()
+        return {"recon_mse": se / n} if n else {}
+
+    @torch.no_grad()
+    def samples(self, epoch: int, gen: torch.Generator) -> np.ndarray | None:
+        m = self.model
+        assert isinstance(m, vae_mod.VAE)
+        batch = next(iter(self.batches("val", 0)), None) or next(iter(self.batches("train", 0)))
+        m.eval()
+        o = batch[OBS][:8]
+        recon = m.decode(m.embed(o))
+        m.train()
+        return grid([to_uint8(o), to_uint8(recon)])
+
+
+JOBS: dict[str, type[Job]] = {j.name: j for j in (CiganJob, InverseJob, ClassifierJob, VaeJob)}
+
+
+def make_job(cfg: TrainConfig, data: TrainData, device: torch.device) -> Job:
+    """The job of ``cfg.model``.
+
+    Raises:
+        TrainError: unknown model or the dataset lacks what it needs.
+    """
+    if cfg.model not in JOBS:
+        raise TrainError(f"cannot train {cfg.model!r}; trainable models are {sorted(JOBS)} "
+                         "(the Q-network is fitted per goal by the batch-RL baseline)")
+    make_config(cfg.model, cfg.preset)  # preset name check with the model's own message
+    return JOBS[cfg.model](cfg, data, device)

@@ -1,0 +1,193 @@
+"""The one trainer: seeding, optimisers, checkpoint/resume, progress, metrics, pictures.
+
+    result = train(resolve("inverse", "datasets/bw", "runs/bw-inverse", preset="small"))
+
+A run directory holds ``config.json`` (resolved config), ``model.json`` (model config),
+``provenance.json`` (seed, dataset index hash, the episode ids of each split, vpa version),
+``checkpoints/last.pt`` (+ one per checkpointed epoch), ``metrics.parquet``, ``losses.png`` and
+``samples/epoch_NNN.png``. Re-running the same command resumes from the last checkpoint;
+randomness is re-seeded from (seed, epoch) at every epoch start, so a resumed run equals an
+uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from vpa import __version__
+from vpa.errors import TrainError
+from vpa.train import artifacts, checkpoint
+from vpa.train.config import TrainConfig
+from vpa.train.data import TrainData, load_train_data
+from vpa.train.jobs import Job, make_job
+
+
+@dataclass
+class Result:
+    """What a finished (or resumed-and-finished) run reports."""
+
+    run_dir: str
+    model: str
+    epochs: int
+    steps: int
+    seconds: float
+    final: dict[str, float] = field(default_factory=dict)
+    resumed_from_epoch: int = 0
+    data_wait_share: float = 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able."""
+        return dict(self.__dict__)
+
+
+def _device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise TrainError("device 'cuda' requested but torch sees no CUDA device; use --device cpu")
+    return torch.device(name)
+
+
+def _write_json(path: Path, obj: Any) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, path)
+
+
+def _check_resume(run: Path, cfg: TrainConfig) -> None:
+    saved = json.loads((run / "config.json").read_text())
+    mine = cfg.to_dict()
+    differ = sorted(k for k in mine if k != "epochs" and saved.get(k) != mine[k])
+    if differ:
+        raise TrainError(f"{run} is a run with a different config ({', '.join(differ)} differ); "
+                         "resume with the same settings or choose another --out")
+
+
+def train(cfg: TrainConfig, *, progress: bool = True, data: TrainData | None = None) -> Result:
+    """Train one model; resumes when ``cfg.out`` holds an earlier run of the same config.
+
+    Args:
+        cfg: the resolved job config.
+        progress: show a progress bar (stderr).
+        data: preloaded data (tests); loaded from ``cfg.dataset`` otherwise.
+
+    Returns:
+        The run's result.
+
+    Raises:
+        TrainError: bad config for this dataset, a conflicting run directory, non-finite loss.
+        DatasetError: the dataset is missing or lacks what the model needs.
+    """
+    run = Path(cfg.out)
+    if run.exists() and any(run.iterdir()) and not (run / "config.json").is_file():
+        raise TrainError(f"{run} exists and is not a vpa run; choose another --out")
+    resuming = (run / "config.json").is_file()
+    if resuming:
+        _check_resume(run, cfg)
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    device = _device(cfg.device)
+    data = data or load_train_data(cfg.dataset, seed=cfg.seed, val_fraction=cfg.val_fraction)
+    torch.manual_seed(cfg.seed)  # model initialisation
+    job = make_job(cfg, data, device)
+    optimizers = job.optimizers()
+    start_epoch, step = 0, 0
+    last = run / checkpoint.CKPT_DIR / checkpoint.LAST
+    if resuming and last.is_file():
+        payload = checkpoint.load(last, map_location=device)
+        job.model.load_state_dict(payload["model"])
+        for k, o in optimizers.items():
+            o.load_state_dict(payload["optimizers"][k])
+        start_epoch, step = int(payload["epoch"]) + 1, int(payload["step"])
+    run.mkdir(parents=True, exist_ok=True)
+    _write_json(run / "config.json", cfg.to_dict())
+    _write_json(run / "model.json", {"name": cfg.model,
+                                     "config": job.model.config.to_dict()})  # type: ignore
+    _write_json(run / "provenance.json", {
+        "vpa_version": __version__, "seed": cfg.seed, "dataset": str(cfg.dataset),
+        "index_hash": data.index_hash, "domain": data.domain,
+        "train_episodes": data.episode_ids("train"), "val_episodes": data.episode_ids("val"),
+        "samples": {"train": data.count(job.samples_kind, "train"),
+                    "val": data.count(job.samples_kind, "val")},
+    })
+    metrics = artifacts.MetricsLog(run / "metrics.parquet")
+    t0 = time.perf_counter()
+    wait = compute = 0.0
+    final: dict[str, float] = {}
+    for epoch in range(start_epoch, cfg.epochs):
+        wait_e, compute_e, step = _epoch(job, optimizers, epoch, step, metrics, progress, cfg)
+        wait += wait_e
+        compute += compute_e
+        gen = torch.Generator(device=device).manual_seed(cfg.seed * 7919 + epoch)
+        final = job.evaluate(epoch, gen)
+        for k, v in final.items():
+            metrics.add(epoch, step, "val", k, v)
+        picture = job.samples(epoch, gen)
+        if picture is not None:
+            artifacts.save_png(run / "samples" / f"epoch_{epoch:03d}.png", picture)
+        if (epoch + 1) % cfg.checkpoint_every == 0 or epoch + 1 == cfg.epochs:
+            checkpoint.save(last, model_name=cfg.model, model=job.model,
+                            optimizers=optimizers, epoch=epoch, step=step)
+        metrics.flush()
+        artifacts.plot_losses(metrics.frame(), run / "losses.png",
+                              title=f"{cfg.model} ({run.name})")
+    total = wait + compute
+    result = Result(run_dir=str(run), model=cfg.model, epochs=cfg.epochs, steps=step,
+                    seconds=time.perf_counter() - t0, final=final,
+                    resumed_from_epoch=start_epoch, data_wait_share=wait / total if total else 0.0)
+    _write_json(run / "result.json", result.to_dict())
+    return result
+
+
+def _epoch(job: Job, optimizers: dict[str, torch.optim.Optimizer], epoch: int, step: int,
+           metrics: artifacts.MetricsLog, progress: bool, cfg: TrainConfig
+           ) -> tuple[float, float, int]:
+    """One epoch; returns (seconds waiting for data, seconds computing, global step)."""
+    torch.manual_seed(cfg.seed * 1_000_003 + epoch)  # dropout etc.: a function of the epoch
+    gen = torch.Generator(device=job.device).manual_seed(cfg.seed * 1_000_033 + epoch)
+    job.model.train()
+    n = job.data.num_batches(job.samples_kind, "train", cfg.batch_size, cfg.max_steps_per_epoch)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n, desc=f"{cfg.model} epoch {epoch + 1}/{cfg.epochs}", unit="step",
+                   leave=False)
+    sums: dict[str, float] = {}
+    count = 0
+    wait = compute = 0.0
+    it = job.batches("train", epoch)
+    while True:
+        t0 = time.perf_counter()
+        batch = next(it, None)
+        t1 = time.perf_counter()
+        if batch is None:
+            break
+        logged = job.step(batch, optimizers, epoch, gen)
+        t2 = time.perf_counter()
+        wait += t1 - t0
+        compute += t2 - t1
+        bad = [k for k, v in logged.items() if not np.isfinite(v)]
+        if bad:
+            raise TrainError(f"non-finite {bad} at epoch {epoch} step {step}; lower --lr or "
+                             "check the data (the last checkpoint is kept)")
+        for k, v in logged.items():
+            sums[k] = sums.get(k, 0.0) + v
+        count += 1
+        step += 1
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(loss=f"{logged.get('loss', logged.get('g_loss', 0.0)):.3f}")
+    if bar is not None:
+        bar.close()
+    for k, v in sums.items():
+        metrics.add(epoch, step, "train", k, v / max(count, 1))
+    return wait, compute, step
