@@ -13,6 +13,8 @@ import time
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+import numpy as np
+
 from vpa import __version__
 from vpa.constants import STREAMS
 from vpa.errors import LogReadError, LogWriteError
@@ -79,8 +81,13 @@ class EpisodeFacts:
         for f in fields(self):
             value = getattr(self, f.name)
             if f.name in _JSON_FIELDS:
-                out[f.name] = json.dumps(value if not isinstance(value, tuple) else list(value),
-                                         sort_keys=True)
+                try:
+                    out[f.name] = json.dumps(
+                        value if not isinstance(value, tuple) else list(value),
+                        sort_keys=True, default=_json_value)
+                except (TypeError, ValueError) as exc:
+                    raise LogWriteError(f"episode fact {f.name} = {value!r} is not JSON data: "
+                                        f"{exc}; use str/int/float/bool/list/dict") from exc
             else:
                 out[f.name] = str(value)
         return out
@@ -114,3 +121,12 @@ class EpisodeFacts:
         except (ValueError, TypeError, LogWriteError) as exc:
             raise LogReadError(f"{where}: vpa.episode metadata is malformed: {exc}") from exc
         return facts
+
+
+def _json_value(value: Any) -> Any:
+    """numpy scalars and arrays (common in env params) as plain JSON values."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")

@@ -17,6 +17,11 @@ from mcap.stream_reader import StreamReader
 
 from vpa.errors import LogReadError
 
+try:  # a corrupt compressed chunk fails inside the decompressor, with its own error types
+    from zstandard import ZstdError as _ZstdError
+except ImportError:  # pragma: no cover - zstandard comes with mcap
+    _ZstdError = RuntimeError  # type: ignore[misc,assignment]
+
 MAGIC = b"\x89MCAP0\r\n"
 
 
@@ -101,7 +106,7 @@ def scan(path: str | Path, *, allow_truncated: bool = False) -> Scan:
                 pass
         out.complete = True
     except (McapError, ValueError, struct.error, EOFError, MemoryError, IndexError,
-            KeyError, UnicodeDecodeError, OverflowError) as exc:
+            KeyError, UnicodeDecodeError, OverflowError, RuntimeError, _ZstdError) as exc:
         out.error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
         if not allow_truncated:
             raise LogReadError(f"{p}: MCAP file is cut short or corrupt after "

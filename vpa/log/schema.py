@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache, lru_cache
 from typing import Any
 
 import cv2
@@ -80,7 +80,7 @@ def typestore() -> Typestore:
     return store
 
 
-@lru_cache(maxsize=None)
+@cache
 def schema_text(msgtype: str) -> bytes:
     """The ``ros2msg`` schema of ``msgtype`` with its dependencies, as MCAP stores it."""
     text, _ = typestore().generate_msgdef(msgtype, ros_version=2)
@@ -187,7 +187,7 @@ def encode_msg(msgtype: str, **fields: Any) -> bytes:
         cls = store.types[msgtype]
         msg = cls(**fields)
         return bytes(store.serialize_cdr(msg, msgtype))
-    except (KeyError, TypeError, ValueError) as exc:
+    except (KeyError, TypeError, ValueError, OverflowError, struct.error) as exc:
         raise LogWriteError(f"cannot encode {msgtype} from {sorted(fields)}: {exc}") from exc
 
 

@@ -23,6 +23,7 @@ from vpa.constants import (
     ATTACHMENT_SPEC,
     ATTACHMENT_SPEC_MEDIA,
     EPISODE_SUFFIX,
+    IMAGE_TOPICS,
     META_EPISODE,
     META_STATUS,
     STATUS_COMPLETE,
@@ -32,7 +33,6 @@ from vpa.constants import (
     TOPIC_PLAN_LATENT,
     TOPIC_PLAN_SCORE,
     TOPIC_STATE,
-    IMAGE_TOPICS,
 )
 from vpa.errors import LogWriteError
 from vpa.log.container import McapFile
@@ -94,8 +94,9 @@ class EpisodeWriter:
         """Create the ``.partial`` and write the facts and the spec."""
         if self._file is not None:
             raise LogWriteError(f"{self.path}: writer already opened")
+        record = self.facts.to_record()  # may refuse the facts: before any file exists
         self._file = McapFile(self.path, compression=self._compression)
-        self._file.metadata(META_EPISODE, self.facts.to_record())
+        self._file.metadata(META_EPISODE, record)
         if self._spec_text is not None:
             self._file.attachment(ATTACHMENT_SPEC, ATTACHMENT_SPEC_MEDIA,
                                   self._spec_text.encode(), self.facts.created_ns)
@@ -208,13 +209,16 @@ class EpisodeWriter:
     def _write(self, topic: str, msgtype: str, step: int, data: bytes,
                log_time_ns: int | None) -> None:
         f = self._require_open()
-        if step < 0:
-            raise LogWriteError(f"step must be >= 0, got {step}")
+        if not 0 <= step <= 0xFFFFFFFF:  # the MCAP sequence is a uint32
+            raise LogWriteError(f"step must be in [0, 2**32), got {step}")
+        t = time.time_ns() if log_time_ns is None else log_time_ns
+        if not 0 <= t < 1 << 64:  # MCAP log times are uint64
+            raise LogWriteError(f"log_time_ns must be in [0, 2**64), got {t}")
         cid = self._channels.get(topic)
         if cid is None:
             cid = f.channel(topic, msgtype, schema_text(msgtype))
             self._channels[topic] = cid
-        f.message(cid, data, time.time_ns() if log_time_ns is None else log_time_ns, step)
+        f.message(cid, data, t, step)
         self._messages += 1
         if step > self._max_step:
             self._max_step = step
