@@ -1,0 +1,15 @@
+"""Replay fixtures (the helpers live in ``replay_helpers.py``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+
+@pytest.fixture
+def rrd_out(tmp_path: Path) -> Path:
+    """Where a test saves its replay (the folder exists, the file does not)."""
+    out = tmp_path / "out"
+    out.mkdir()
+    return out / "replay.rrd"

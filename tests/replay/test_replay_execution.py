@@ -1,0 +1,116 @@
+"""Executions: the imagined plan beside the executed frames, replans, distance, scores."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from replay_helpers import distance_at, frame, read_rrd, write_execution
+
+from vpa.constants import STREAM_EXECUTION, TOPIC_PLAN_IMAGE
+from vpa.log import EpisodeFacts, EpisodeWriter
+from vpa.log.schema import decode_png
+from vpa.replay import ReplayConfig, replay
+
+ROOT = "/episodes/execution/exec-0"
+
+
+def test_plan_is_shown_beside_the_frames_until_the_replan(tmp_path: Path,
+                                                         rrd_out: Path) -> None:
+    path, _ = write_execution(tmp_path, steps=10, replan_at=(0, 4), waypoints=6)
+    result = replay(ReplayConfig(paths=(path,), save=rrd_out))
+    rrd = read_rrd(rrd_out)
+
+    plan = f"{ROOT}/plan/image"
+    # Plan 0 (made at 0) shows waypoints 0..3 at steps 0..3; plan 1 (made at 4) takes over.
+    assert rrd.steps(plan) == list(range(10))
+    assert rrd.steps(f"{ROOT}/observation/image") == list(range(10))
+    assert rrd.timelines(plan) == rrd.timelines(f"{ROOT}/observation/image")
+    expect = [(0, i) for i in range(4)] + [(1, i) for i in range(6)]
+    assert rrd.scalars(f"{ROOT}/plan/track/plan") == [p for p, _ in expect]
+    assert rrd.scalars(f"{ROOT}/plan/track/waypoint") == [i for _, i in expect]
+    for step, blob in enumerate(rrd.column(plan, "EncodedImage:blob")):
+        p, i = expect[step]
+        np.testing.assert_array_equal(decode_png(bytes(blob[0]), 3), frame(100 * (p + 1) + i))
+    assert rrd.rows(f"{ROOT}/goal/image") == 1
+
+    # Distance to goal every step; the per-step 'distance' events stay out of the text log.
+    assert rrd.steps(f"{ROOT}/distance") == list(range(10))
+    assert rrd.scalars(f"{ROOT}/distance") == pytest.approx([distance_at(t) for t in range(10)])
+    texts = [t[0] for t in rrd.column(f"{ROOT}/events", "TextLog:text")]
+    levels = [lv[0] for lv in rrd.column(f"{ROOT}/events", "TextLog:level")]
+    assert texts[:2] == ["replan → plan 0", "replan → plan 1"]
+    assert texts[2].startswith("success") and len(texts) == 3
+    assert levels == ["WARN", "WARN", "INFO"]
+    assert rrd.steps(f"{ROOT}/events") == [0, 4, 9]
+
+    # One score point per adopted plan, at its replan step; the rejected candidates apart.
+    assert rrd.steps(f"{ROOT}/plan/score/score") == [0, 4]
+    assert rrd.scalars(f"{ROOT}/plan/score/score") == [1.0, 2.0]
+    assert rrd.steps(f"{ROOT}/plan/candidates/score") == [0, 0, 4, 4]
+    assert rrd.scalars(f"{ROOT}/plan/candidates/score") == [5.0, 6.0, 5.0, 6.0]
+
+    ep = result.episodes[0]
+    assert (ep.plans, ep.replans, ep.plan_frames, ep.distances, ep.scores) == (
+        (0, 1), 2, 10, 10, 6)
+    assert not ep.warnings
+
+
+def test_plan_images_logged_per_step_stay_at_their_steps(tmp_dataset: Path, make_episode,
+                                                         rrd_out: Path) -> None:
+    # The shared factory logs one plan image + latent (plan 0, index t) at every step t.
+    path = make_episode(tmp_dataset, stream="execution", steps=5)
+    replay(ReplayConfig(paths=(path,), save=rrd_out))
+    rrd = read_rrd(rrd_out)
+    root = f"/episodes/execution/{path.name.removesuffix('.mcap')}"
+    assert rrd.steps(f"{root}/plan/image") == [0, 1, 2, 3, 4]
+    blobs = rrd.column(f"{root}/plan/image", "EncodedImage:blob")
+    np.testing.assert_array_equal(decode_png(bytes(blobs[3][0]), 3), make_episode.frame(503))
+    assert rrd.rows(f"{root}/goal/image") == 1 and rrd.rows(f"{root}/context/image") == 1
+
+
+def test_plan_images_without_latents_fall_back_to_image_order(tmp_path: Path,
+                                                              rrd_out: Path) -> None:
+    facts = EpisodeFacts(episode_id="bare", stream=STREAM_EXECUTION, domain="x", source="act",
+                         image_shape=(16, 16, 3))
+    with EpisodeWriter(tmp_path, facts) as ep:
+        for t in range(4):
+            ep.image(t, frame(t))
+        ep.event(1, "replan", {"plan": 7})
+        for i in range(3):
+            ep.image(1, frame(50 + i), TOPIC_PLAN_IMAGE)
+    result = replay(ReplayConfig(paths=(ep.path,), save=rrd_out))
+    rrd = read_rrd(rrd_out)
+    assert rrd.steps("/episodes/execution/bare/plan/image") == [1, 2, 3]
+    assert rrd.scalars("/episodes/execution/bare/plan/track/plan") == [7, 7, 7]
+    assert any("no matching /plan/latent" in w for w in result.episodes[0].warnings)
+
+
+def test_executions_are_compared_on_one_timeline(tmp_path: Path, rrd_out: Path) -> None:
+    folder = tmp_path / "runs"
+    folder.mkdir()
+    write_execution(folder, "exec-a", steps=6, replan_at=(0, 3), seed=1)
+    write_execution(folder, "exec-b", steps=8, replan_at=(0,), seed=2)
+    result = replay(ReplayConfig(paths=(folder,), save=rrd_out))
+    rrd = read_rrd(rrd_out)
+
+    for eid, n in (("exec-a", 6), ("exec-b", 8)):
+        root = f"/episodes/execution/{eid}"
+        assert rrd.steps(f"{root}/observation/image") == list(range(n))
+        assert rrd.steps(f"{root}/distance") == list(range(n))
+        assert rrd.timelines(f"{root}/plan/image") == {"step", "log_time"}
+    # A plan imagines past the last executed step: its waypoints are shown there too.
+    assert rrd.scalars("/episodes/execution/exec-a/plan/track/plan") == [0] * 3 + [1] * 6
+    assert rrd.scalars("/episodes/execution/exec-b/plan/track/plan") == [0] * 6
+
+    assert rrd.containers[:1] == ["vpa replay"] or "vpa replay" in rrd.containers
+    assert "compare executions" in rrd.containers
+    distance_views = [v for v in rrd.views if v.name == "distance to goal"]
+    assert len(distance_views) == 1
+    assert sorted(distance_views[0].contents) == [
+        "+ /episodes/execution/exec-a/distance", "+ /episodes/execution/exec-b/distance"]
+    for eid in ("exec-a", "exec-b"):
+        names = {v.name for v in rrd.views if v.origin.startswith(f"/episodes/execution/{eid}")}
+        assert {f"{eid}: executed", f"{eid}: imagined plan", f"{eid}: goal"} <= names
+    assert result.tabs == 2
