@@ -193,7 +193,7 @@ def test_writer_refuses_misuse(tmp_dataset: Path) -> None:
         w.image(-1, image)
     with pytest.raises(LogWriteError, match=r"step must be in \[0, 2\*\*32\), got 4294967296"):
         w.image(2**32, image)
-    with pytest.raises(LogWriteError, match=r"cannot encode vpa_msgs/msg/State"):
+    with pytest.raises(LogWriteError, match=r"step must be in \[0, 2\*\*32\), got -1"):
         w.state(-1, [1.0, 2.0])  # was a bare struct.error
     with pytest.raises(LogWriteError, match=r"cannot encode vpa_msgs/msg/PlanLatent"):
         w.plan_latent(0, plan=-1, index=0, latent=np.zeros(2))
@@ -228,3 +228,13 @@ def test_facts_that_are_not_json_are_refused_before_any_file(tmp_dataset: Path) 
     with pytest.raises(LogWriteError, match=r"episode fact env_params = .* is not JSON data"):
         EpisodeWriter(tmp_dataset, facts).open()
     assert list(tmp_dataset.iterdir()) == []  # no stray .partial blocking the id
+
+
+@pytest.mark.parametrize("values", [[], [0.0], [1.5, -2.25, 3e300], list(range(7))])
+@pytest.mark.parametrize("step", [0, 1, 2**32 - 1])
+def test_hand_written_vector_cdr_equals_rosbags(step: int, values: list[float]) -> None:
+    from vpa.log.schema import ACTION_TYPE, STATE_TYPE, encode_msg, encode_vector_msg
+
+    data = np.asarray(values, dtype=np.float64)
+    for msgtype in (ACTION_TYPE, STATE_TYPE):
+        assert encode_vector_msg(step, data) == encode_msg(msgtype, step=step, data=data)

@@ -180,6 +180,18 @@ def decode_image_msg(cdr: bytes | memoryview) -> ImageMsg:
 # --- our own small types -----------------------------------------------------------------------
 
 
+def encode_vector_msg(step: int, data: np.ndarray) -> bytes:
+    """CDR bytes of a ``vpa_msgs/msg/Action`` or ``State`` (``uint32 step, float64[] data``).
+
+    Hand-written because it is written every step (rosbags' serializer costs ~3× more); tested
+    byte-for-byte against :func:`encode_msg`. ``data`` must be float64.
+    """
+    # header, step, length: 12 bytes, so the float64 payload is 8-aligned relative to byte 4
+    return _CDR_HEADER + struct.pack("<II", step, data.shape[0]) + data.astype("<f8").tobytes()
+
+
+
+
 def encode_msg(msgtype: str, **fields: Any) -> bytes:
     """CDR bytes of one ``vpa_msgs`` message built from ``fields``."""
     store = typestore()

@@ -47,6 +47,7 @@ from vpa.log.schema import (
     encode_image_msg,
     encode_msg,
     encode_png,
+    encode_vector_msg,
     schema_text,
 )
 
@@ -150,15 +151,17 @@ class EpisodeWriter:
     def action(self, step: int, values: Sequence[float] | np.ndarray,
                log_time_ns: int | None = None) -> None:
         """Log the action applied at ``step`` (it leads from frame ``step`` to ``step + 1``)."""
+        _check_step(step)
         data = self._vector(values, self._n_actions, "action", self.facts.action_names)
-        self._write(TOPIC_ACTION, ACTION_TYPE, step, encode_msg(ACTION_TYPE, step=step, data=data),
+        self._write(TOPIC_ACTION, ACTION_TYPE, step, encode_vector_msg(step, data),
                     log_time_ns)
 
     def state(self, step: int, values: Sequence[float] | np.ndarray,
               log_time_ns: int | None = None) -> None:
         """Log the ground-truth state at ``step``."""
+        _check_step(step)
         data = self._vector(values, self._n_states, "state", self.facts.state_names)
-        self._write(TOPIC_STATE, STATE_TYPE, step, encode_msg(STATE_TYPE, step=step, data=data),
+        self._write(TOPIC_STATE, STATE_TYPE, step, encode_vector_msg(step, data),
                     log_time_ns)
 
     def event(self, step: int, kind: str, detail: dict[str, Any] | None = None,
@@ -209,8 +212,7 @@ class EpisodeWriter:
     def _write(self, topic: str, msgtype: str, step: int, data: bytes,
                log_time_ns: int | None) -> None:
         f = self._require_open()
-        if not 0 <= step <= 0xFFFFFFFF:  # the MCAP sequence is a uint32
-            raise LogWriteError(f"step must be in [0, 2**32), got {step}")
+        _check_step(step)
         t = time.time_ns() if log_time_ns is None else log_time_ns
         if not 0 <= t < 1 << 64:  # MCAP log times are uint64
             raise LogWriteError(f"log_time_ns must be in [0, 2**64), got {t}")
@@ -225,6 +227,11 @@ class EpisodeWriter:
             if step - self._last_flush_step >= self._flush_every:
                 f.flush()
                 self._last_flush_step = step
+
+
+def _check_step(step: int) -> None:
+    if not 0 <= step <= 0xFFFFFFFF:  # the MCAP sequence is a uint32
+        raise LogWriteError(f"step must be in [0, 2**32), got {step}")
 
 
 def _json_default(value: Any) -> Any:

@@ -1,0 +1,46 @@
+"""``vpa record SPEC``: record the episodes a recorder spec describes into a dataset folder."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+NAME = "record"
+HELP = "record episodes from a recorder spec (recorders/*.toml) into a dataset folder"
+
+DEFAULT_ROOT = Path("datasets")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``vpa record``."""
+    parser.add_argument("spec", type=Path,
+                        help="recorder spec, e.g. recorders/two-block-human.toml")
+    parser.add_argument("--episodes", type=int, default=None,
+                        help="episodes to add (default: the spec's [record] episodes)")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="dataset folder (default: datasets/<domain>)")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="worker processes, one pybullet client each (default: 1)")
+    parser.add_argument("--seed", type=int, default=None,
+                        help="spec seed (default: the spec's [record] seed)")
+    parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Record; print the summary. Exit 130 when interrupted (finished episodes stay)."""
+    # Heavy imports here, not at module level: every `vpa` command imports this module.
+    from vpa.record.recorder import record
+    from vpa.record.spec import load_spec
+
+    spec = load_spec(args.spec).with_overrides(episodes=args.episodes, seed=args.seed)
+    out = args.out if args.out is not None else DEFAULT_ROOT / spec.domain
+    summary = record(spec, out, workers=args.workers,
+                     progress=False if args.no_progress else None)
+    if args.json:
+        print(json.dumps(summary.to_dict(), sort_keys=True))
+    else:
+        print("\n".join(summary.lines()))
+        print(f"look at it: vpa info {summary.folder}")
+    return 130 if summary.interrupted else 0

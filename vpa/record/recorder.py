@@ -1,0 +1,342 @@
+"""Run a recorder spec: episodes recorded by one or more worker processes into a folder.
+
+    spec = load_spec("recorders/block-wall-random-poke.toml")
+    summary = record(spec, "datasets/block-wall", workers=2)
+    summary.episodes, summary.transitions, summary.transitions_per_s
+
+Workers pull episode indices from one shared counter that starts after the highest index
+already in the folder (:func:`vpa.record.session.next_index`); an index another recorder has
+claimed is skipped. ``workers=1`` records in this process (no start-up cost); more workers
+are ``spawn``-ed processes, each with its own pybullet client. Stopping (Ctrl-C, SIGTERM, a
+killed parent) leaves finished episodes and at most one ``.partial`` per worker.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import queue
+import signal
+import time
+import traceback
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from vpa import errors
+from vpa.errors import LogWriteError, VpaError
+from vpa.record.session import (
+    EpisodeResult,
+    Stopped,
+    next_index,
+    record_episode,
+    signals_deferred,
+)
+from vpa.record.spec import RecorderSpec, check_env
+
+_POLL_S = 0.2
+_STOP_GRACE_S = 3.0  # a stopped worker aborts its episode within one step
+
+
+@dataclass(frozen=True)
+class RecordSummary:
+    """What one recorder run produced.
+
+    Attributes:
+        spec: spec name.
+        folder: the dataset folder.
+        domain / stream / seed: what was recorded.
+        requested: episodes asked for.
+        episodes: episodes finished by this run.
+        transitions: transitions in those episodes.
+        frames: observation frames in those episodes.
+        size_bytes: bytes of those episode files.
+        seconds: wall time of the run, start-up included.
+        workers: worker count.
+        interrupted: the run was stopped before finishing every episode.
+        episode_ids: ids of the finished episodes, by index.
+    """
+
+    spec: str
+    folder: str
+    domain: str
+    stream: str
+    seed: int
+    requested: int
+    episodes: int
+    transitions: int
+    frames: int
+    size_bytes: int
+    seconds: float
+    workers: int
+    interrupted: bool = False
+    episode_ids: tuple[str, ...] = field(default=(), repr=False)
+
+    @property
+    def transitions_per_s(self) -> float:
+        """Recording throughput."""
+        return self.transitions / self.seconds if self.seconds > 0 else 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-serialisable form (ids included)."""
+        return {"spec": self.spec, "folder": self.folder, "domain": self.domain,
+                "stream": self.stream, "seed": self.seed, "requested": self.requested,
+                "episodes": self.episodes, "transitions": self.transitions,
+                "frames": self.frames, "bytes": self.size_bytes,
+                "seconds": round(self.seconds, 3),
+                "transitions_per_s": round(self.transitions_per_s, 1),
+                "workers": self.workers, "interrupted": self.interrupted,
+                "episode_ids": list(self.episode_ids)}
+
+    def lines(self) -> list[str]:
+        """Human-readable summary."""
+        mib = self.size_bytes / 2**20
+        head = "interrupted: " if self.interrupted else ""
+        return [f"{head}{self.episodes}/{self.requested} {self.stream} episodes of "
+                f"{self.domain} ({self.spec}, seed {self.seed}) in {self.folder}",
+                f"{self.transitions} transitions, {self.frames} frames, {mib:.2f} MiB, "
+                f"{self.seconds:.1f} s, {self.transitions_per_s:.0f} transitions/s "
+                f"({self.workers} worker{'s' if self.workers > 1 else ''})"]
+
+
+# --- the work loop, shared by the in-process path and the worker processes ------------------
+
+
+@dataclass
+class _Claims:
+    """Hands out episode indices until the quota is met (in one process)."""
+
+    next: int
+    remaining: int
+
+    def claim(self) -> int | None:
+        if self.remaining <= 0:
+            return None
+        self.remaining -= 1
+        self.next += 1
+        return self.next - 1
+
+    def release(self) -> None:
+        self.remaining += 1
+
+
+class _SharedClaims:
+    """The same over processes: two shared integers behind one lock."""
+
+    def __init__(self, ctx: Any, start: int, quota: int) -> None:
+        self.lock = ctx.Lock()
+        self.next_v = ctx.Value("q", start, lock=False)
+        self.remaining_v = ctx.Value("q", quota, lock=False)
+
+    def claim(self) -> int | None:
+        with self.lock:
+            if self.remaining_v.value <= 0:
+                return None
+            self.remaining_v.value -= 1
+            self.next_v.value += 1
+            return int(self.next_v.value - 1)
+
+    def release(self) -> None:
+        with self.lock:
+            self.remaining_v.value += 1
+
+
+def _work(env: Any, spec: RecorderSpec, folder: Path, claims: _Claims | _SharedClaims,
+          report: Callable[[EpisodeResult], None], check: Callable[[], None]) -> None:
+    from vpa.record.policies import make_policy
+
+    policy = make_policy(spec.policy)
+    while (index := claims.claim()) is not None:
+        result = record_episode(env, policy, spec, folder, index, check=check, report=report)
+        if result is None:  # taken by another recorder
+            claims.release()
+
+
+def _raise_stop(signum: int, frame: Any) -> None:
+    raise Stopped(f"signal {signum}")
+
+
+def _worker_main(spec: RecorderSpec, folder: str, claims: _SharedClaims, results: Any,
+                 parent_pid: int) -> None:
+    """Entry point of a worker process: record until the quota is met, report each episode."""
+    signal.signal(signal.SIGTERM, _raise_stop)
+    # Ctrl-C reaches the whole process group; the parent decides and terminates us.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    def check() -> None:
+        if os.getppid() != parent_pid:
+            raise Stopped("the recorder process is gone")
+
+    try:
+        env = check_env(spec)
+        try:
+            _work(env, spec, Path(folder), claims, lambda r: results.put(("done", r)), check)
+        finally:
+            env.close()
+    except Stopped as exc:
+        results.put(("stopped", str(exc)))
+    except VpaError as exc:
+        results.put(("error", (type(exc).__name__, str(exc))))
+    except BaseException as exc:
+        results.put(("error", ("VpaError", f"worker crashed: {exc!r}\n"
+                                            f"{traceback.format_exc()}")))
+    results.put(("exit", None))  # after "stopped"/"error" too: every worker ends with one
+
+
+def _reraise(kind: str, message: str) -> None:
+    cls = getattr(errors, kind, VpaError)
+    if not (isinstance(cls, type) and issubclass(cls, VpaError)):
+        cls = VpaError
+    raise cls(message)
+
+
+@contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """In the main thread: SIGTERM stops the run the way Ctrl-C does (partials aborted)."""
+    try:
+        old = signal.signal(signal.SIGTERM, _raise_stop)
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def record(spec: RecorderSpec, folder: str | Path, *, workers: int = 1,
+           progress: bool | None = None,
+           on_episode: Callable[[EpisodeResult], None] | None = None) -> RecordSummary:
+    """Record ``spec.episodes`` new episodes of ``spec`` into ``folder``.
+
+    Args:
+        spec: the recorder spec (apply ``--episodes``/``--seed`` with ``with_overrides``).
+        folder: the dataset folder (created if missing).
+        workers: worker processes; 1 records in this process.
+        progress: show a tqdm bar on stderr (None: only on a terminal).
+        on_episode: called with every finished episode (in this process).
+
+    Returns:
+        The summary. A run stopped by Ctrl-C/SIGTERM returns it with ``interrupted`` set
+        (finished episodes stay, the episode in progress stays a ``.partial``).
+
+    Raises:
+        SpecError: the spec's environment parameters are invalid.
+        LogWriteError: the folder cannot be written.
+        VpaError: a worker failed (its error, re-raised).
+    """
+    from tqdm import tqdm
+
+    if workers < 1:
+        raise errors.SpecError(f"--workers {workers}: must be >= 1")
+    out = Path(folder)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise LogWriteError(f"{out}: cannot create the dataset folder ({exc})") from exc
+    t0 = time.perf_counter()
+    env = check_env(spec)  # fail early, in this process, on bad parameters
+    start = next_index(out, spec.domain, spec.stream, spec.seed)
+    done: list[EpisodeResult] = []
+    bar = tqdm(total=spec.transitions, unit="tr", desc=spec.name, leave=False,
+               disable=None if progress is None else not progress, dynamic_ncols=True)
+
+    def report(result: EpisodeResult) -> None:
+        done.append(result)
+        bar.update(result.transitions)
+        bar.set_postfix_str(f"{len(done)}/{spec.episodes} episodes")
+        if on_episode is not None:
+            on_episode(result)
+
+    interrupted = False
+    try:
+        with _sigterm_as_interrupt():
+            if workers == 1:
+                try:
+                    _work(env, spec, out, _Claims(start, spec.episodes), report, lambda: None)
+                finally:
+                    env.close()
+            else:
+                env.close()
+                _run_workers(spec, out, start, workers, report)
+    except (KeyboardInterrupt, Stopped):
+        interrupted = True
+    finally:
+        bar.close()
+    done.sort(key=lambda r: r.index)
+    return RecordSummary(
+        spec=spec.name, folder=str(out), domain=spec.domain, stream=spec.stream,
+        seed=spec.seed, requested=spec.episodes, episodes=len(done),
+        transitions=sum(r.transitions for r in done), frames=sum(r.frames for r in done),
+        size_bytes=sum(r.size_bytes for r in done), seconds=time.perf_counter() - t0,
+        workers=workers, interrupted=interrupted,
+        episode_ids=tuple(r.episode_id for r in done))
+
+
+def _run_workers(spec: RecorderSpec, out: Path, start: int, workers: int,
+                 report: Callable[[EpisodeResult], None]) -> None:
+    ctx = mp.get_context("spawn")
+    claims = _SharedClaims(ctx, start, spec.episodes)
+    results = ctx.Queue()
+    procs = [ctx.Process(target=_worker_main, name=f"vpa-record-{i}",
+                         args=(spec, str(out), claims, results, os.getpid()), daemon=True)
+             for i in range(min(workers, spec.episodes))]
+    for p in procs:
+        p.start()
+    running = len(procs)
+    error: tuple[str, str] | None = None
+    stopped = ""
+    suspect = False
+    try:
+        while running:
+            with signals_deferred():  # a result taken off the queue is always reported
+                try:
+                    kind, payload = results.get(timeout=_POLL_S)
+                except queue.Empty:
+                    kind, payload = "", None
+                if kind == "done":
+                    report(payload)
+            if kind == "error":
+                error = payload
+                break
+            if kind == "stopped":  # a worker was told to stop (SIGTERM): so is the run
+                stopped = payload
+                break
+            if kind == "exit":
+                running -= 1
+            elif not kind:
+                # Queue empty for a poll: a dead worker has nothing left in the pipe. Every
+                # worker that ends normally says "exit"; more dead ones than that crashed.
+                # Two polls in a row, so that an "exit" written just as a poll ended counts.
+                dead = [p for p in procs if not p.is_alive()]
+                suspect, was_suspect = len(dead) > len(procs) - running, suspect
+                if suspect and was_suspect:
+                    bad = next((p for p in dead if p.exitcode), dead[0])
+                    error = ("VpaError", f"worker {bad.name} died (exit code {bad.exitcode}); "
+                             "the episode it was recording stays .partial")
+                    break
+    finally:
+        # On error or interrupt, stop the others (SIGTERM → their episode stays .partial).
+        for p in procs:
+            if p.is_alive() and (error is not None or stopped or running):
+                p.terminate()
+        for p in procs:
+            p.join(timeout=_STOP_GRACE_S)
+            if p.is_alive():  # stuck, e.g. on a queue lock a killed worker held: kill it
+                p.kill()
+                p.join(timeout=_STOP_GRACE_S)
+        # Episodes finished while we were stopping still count.
+        while True:
+            try:
+                kind, payload = results.get_nowait()
+            except (queue.Empty, OSError, ValueError):
+                break
+            if kind == "done":
+                report(payload)
+        results.close()
+    if error is not None:
+        _reraise(*error)
+    if stopped:
+        raise Stopped(stopped)
