@@ -96,6 +96,11 @@ def _pad(n: int) -> bytes:
     return b"\x00" * (-n % 4)
 
 
+# zlib level 1 and the fixed "up" row filter: 2-4x faster to encode than libpng's adaptive
+# filters for a few percent more bytes; still plain lossless PNG.
+_PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_UP]
+
+
 def encode_png(image: np.ndarray) -> bytes:
     """PNG-encode a uint8 image of shape (H, W), (H, W, 1) or (H, W, 3) (RGB order)."""
     if not isinstance(image, np.ndarray) or image.dtype != np.uint8:
@@ -104,12 +109,12 @@ def encode_png(image: np.ndarray) -> bytes:
             f"{getattr(image, 'dtype', '')}; convert with np.asarray(img, dtype=np.uint8)"
         )
     if image.ndim == 3 and image.shape[2] == 3:
-        image = image[:, :, ::-1]  # OpenCV writes BGR
+        image = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)  # OpenCV writes BGR
     elif image.ndim == 3 and image.shape[2] == 1:
         image = image[:, :, 0]
     elif image.ndim != 2:
         raise LogWriteError(f"image shape {image.shape} is not (H, W), (H, W, 1) or (H, W, 3)")
-    ok, buf = cv2.imencode(".png", np.ascontiguousarray(image), [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    ok, buf = cv2.imencode(".png", np.ascontiguousarray(image), _PNG_PARAMS)
     if not ok:
         raise LogWriteError(f"PNG encoding failed for an image of shape {image.shape}")
     return buf.tobytes()
@@ -124,7 +129,7 @@ def decode_png(data: bytes | memoryview, channels: int) -> np.ndarray:
         raise LogReadError("image bytes do not decode as PNG/JPEG; the episode is corrupt")
     if channels == 1:
         return image[:, :, None]
-    return image[:, :, ::-1].copy()
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)  # ~15x cheaper than [..., ::-1].copy()
 
 
 def encode_image_msg(png: bytes, stamp_ns: int, fmt: str = "png") -> bytes:

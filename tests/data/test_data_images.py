@@ -1,0 +1,86 @@
+"""ROS image messages → RGB/mono arrays, every supported encoding."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+from datakit import scene
+
+from vpa.data.images import ENCODINGS, decode_compressed, decode_raw
+from vpa.errors import ConvertError
+
+RGB = scene(1, 8, 6)
+H, W = RGB.shape[:2]
+
+
+def _encode(encoding: str) -> tuple[np.ndarray, np.ndarray]:
+    """(message bytes (H, step), expected RGB or mono) for ``encoding``."""
+    gray = cv2.cvtColor(RGB, cv2.COLOR_RGB2GRAY)
+    if encoding in ("mono8", "8UC1"):
+        return gray, gray[:, :, None]
+    if encoding in ("mono16", "16UC1"):
+        return (gray.astype("<u2") << 8).view(np.uint8), gray[:, :, None]
+    if encoding == "rgb8":
+        return RGB.reshape(H, -1), RGB
+    if encoding in ("bgr8", "8UC3"):
+        return RGB[:, :, ::-1].reshape(H, -1), RGB
+    alpha = np.full((H, W, 1), 255, np.uint8)
+    if encoding == "rgba8":
+        return np.concatenate([RGB, alpha], 2).reshape(H, -1), RGB
+    if encoding in ("bgra8", "8UC4"):
+        return np.concatenate([RGB[:, :, ::-1], alpha], 2).reshape(H, -1), RGB
+    if encoding in ("rgb16", "bgr16", "rgba16", "bgra16"):
+        base = RGB if encoding.startswith("rgb") else RGB[:, :, ::-1]
+        if "a" in encoding[3:]:
+            base = np.concatenate([base, alpha], 2)
+        return (base.astype("<u2") << 8).view(np.uint8).reshape(H, -1), RGB
+    if encoding.startswith("bayer_"):
+        pattern = encoding[6:10].upper()
+        code = {"RGGB": cv2.COLOR_BayerRGGB2RGB, "BGGR": cv2.COLOR_BayerBGGR2RGB,
+                "GBRG": cv2.COLOR_BayerGBRG2RGB, "GRBG": cv2.COLOR_BayerGRBG2RGB}[pattern]
+        mosaic = (np.arange(H * W).reshape(H, W) % 251).astype(np.uint8)
+        return mosaic, cv2.cvtColor(mosaic, code)
+    if encoding in ("yuv422", "uyvy", "yuv422_yuy2", "yuyv"):
+        packed = (np.arange(H * W * 2).reshape(H, W * 2) % 241).astype(np.uint8)
+        code = cv2.COLOR_YUV2RGB_UYVY if encoding in ("yuv422", "uyvy") else \
+            cv2.COLOR_YUV2RGB_YUY2
+        return packed, cv2.cvtColor(packed.reshape(H, W, 2), code)
+    raise AssertionError(encoding)
+
+
+@pytest.mark.parametrize("encoding", ENCODINGS)
+def test_every_encoding(encoding: str) -> None:
+    data, want = _encode(encoding)
+    got = decode_raw(H, W, encoding, data.shape[1], 0, data.tobytes())
+    np.testing.assert_array_equal(got, want)
+
+
+def test_row_padding_and_big_endian() -> None:
+    data, want = _encode("rgb8")
+    padded = np.concatenate([data, np.zeros((H, 8), np.uint8)], axis=1)
+    np.testing.assert_array_equal(decode_raw(H, W, "rgb8", padded.shape[1], 0,
+                                             padded.tobytes()), want)
+    gray = cv2.cvtColor(RGB, cv2.COLOR_RGB2GRAY)
+    big = (gray.astype(">u2") << 8 | 3).astype(">u2").view(np.uint8)
+    np.testing.assert_array_equal(decode_raw(H, W, "mono16", 2 * W, 1, big.tobytes()),
+                                  gray[:, :, None])
+
+
+def test_bad_raw_images() -> None:
+    with pytest.raises(ConvertError, match=r"encoding '32FC1' is not supported; supported: "
+                       "mono8"):
+        decode_raw(H, W, "32FC1", 4 * W, 0, b"\0" * 4 * W * H)
+    with pytest.raises(ConvertError, match=r"rgb8 image 8x6 \(step 24\) has 10 data bytes"):
+        decode_raw(H, W, "rgb8", 3 * W, 0, b"\0" * 10)
+
+
+def test_compressed_png_jpeg_and_garbage() -> None:
+    _, png = cv2.imencode(".png", RGB[:, :, ::-1])
+    np.testing.assert_array_equal(decode_compressed("png", png.tobytes()), RGB)
+    _, gpng = cv2.imencode(".png", RGB[:, :, 0])
+    assert decode_compressed("png", gpng.tobytes()).shape == (H, W, 1)
+    _, jpg = cv2.imencode(".jpg", RGB[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, 100])
+    assert np.abs(decode_compressed("jpeg", jpg.tobytes()).astype(int) - RGB).mean() < 8
+    with pytest.raises(ConvertError, match="does not decode"):
+        decode_compressed("jpeg", b"not an image")

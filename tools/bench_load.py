@@ -1,0 +1,446 @@
+"""Benchmark loading and conversion: cold (decode MCAP) vs warm (frame cache) vs the ceiling.
+
+    python tools/bench_load.py                 # 20k frames per dataset, bags of 300 VGA frames
+    python tools/bench_load.py --quick         # small sizes (a smoke run, seconds)
+    python tools/bench_load.py --json out.json # also write the JSON there
+
+Everything runs pinned to one CPU core (torch and OpenCV with one thread), best of --repeat.
+
+(a) cold: decode every episode from MCAP (``vpa.data.frames.read_episode``, the path of
+    ``vpa build``) in frames/s, with a split into scan (``EpisodeReader``: file → records) and
+    PNG decode; the log layer's own ``EpisodeReader.frames()`` for comparison; and samples/s
+    into batches of 64 pairs (decode + batch) — target >= 20k frames/s.
+(b) warm: ``ObservationPairs`` / ``LabelledTriples`` through ``BatchLoader`` (batch 64, 64×64)
+    from the page-cached frame cache, in samples/s (one sample = an (o, o') pair), against the
+    ceiling: the same batches gathered from a plain in-memory uint8 array of the same frames
+    and converted the same way (and gather-only) — target warm >= 0.5× ceiling.
+(c) rosbag: ``convert_rosbag`` messages/s against ``AnyReader`` reading (and deserialising)
+    the same bag: VGA rgb8 images + Float32MultiArray actions at 30 Hz, ROS1 / ROS2 sqlite3 /
+    ROS2 mcap — target >= 0.6×; a JPEG CompressedImage bag for information. Both on one core
+    (``workers=0``), and ``workers=1`` (one thread preprocessing while the bag is read) with
+    every core allowed.
+
+Datasets: ``sim`` = two-block frames from the simulator (flat renders, ~300 B PNG), ``camera``
+= textured synthetic frames (~5-9 KB PNG, like converted camera images).
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import json
+import os
+import pstats
+import shutil
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from vpa.data.build import build_index  # noqa: E402
+from vpa.data.frames import read_episode  # noqa: E402
+from vpa.data.index import DatasetIndex  # noqa: E402
+from vpa.data.loaders import (  # noqa: E402
+    BatchLoader,
+    LabelledTriples,
+    ObservationPairs,
+    SortedBatchSampler,
+    images_to_float,
+)
+from vpa.log import EpisodeFacts, EpisodeReader, EpisodeWriter  # noqa: E402
+
+BATCH = 64
+
+
+def best(fn: Callable[[], Any], repeat: int) -> tuple[float, Any]:
+    """(best wall time, last result) of ``repeat`` calls."""
+    times, out = [], None
+    for _ in range(repeat):
+        t = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t)
+    return min(times), out
+
+
+def best_interleaved(fns: dict[str, Callable[[], Any]], repeat: int) -> dict[str, float]:
+    """Best wall time of each function, the functions taking turns (so that a load spike on
+    a shared machine hits all of them alike)."""
+    times: dict[str, list[float]] = {k: [] for k in fns}
+    for _ in range(repeat):
+        for k, fn in fns.items():
+            t = time.perf_counter()
+            fn()
+            times[k].append(time.perf_counter() - t)
+    return {k: min(v) for k, v in times.items()}
+
+
+def all_cores(fn: Callable[[], Any]) -> Callable[[], Any]:
+    """``fn`` run with every core of the machine allowed (then pinned back)."""
+    def run() -> Any:
+        pinned = os.sched_getaffinity(0)
+        os.sched_setaffinity(0, ALL_CORES)
+        try:
+            return fn()
+        finally:
+            os.sched_setaffinity(0, pinned)
+    return run
+
+
+ALL_CORES = os.sched_getaffinity(0)
+
+
+# --- datasets ------------------------------------------------------------------------------------
+
+def sim_frames(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` two-block frames and actions from the simulator (random pokes, numpy renderer);
+    a synthetic stand-in when the simulator is not available."""
+    try:
+        from vpa.sim.registry import make_env
+    except ImportError:  # pragma: no cover - the sim is part of vpa
+        return camera_frames(n)
+    env = make_env("two-block", renderer="numpy")
+    rng = np.random.default_rng(0)
+    obs, _ = env.reset(seed=0)
+    frames, actions = [], []
+    for i in range(n):
+        if i % 50 == 0:
+            obs, _ = env.reset(seed=i)
+        a = env.sample_action(rng)
+        frames.append(obs)
+        actions.append(np.asarray(a, dtype=np.float64))
+        obs, *_ = env.step(a)
+    return np.stack(frames), np.stack(actions)
+
+
+def camera_frames(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` textured 64×64 frames (smooth shading, a moving rope-like stroke, mild noise)."""
+    rng = np.random.default_rng(1)
+    y, x = np.mgrid[0:64, 0:64].astype(np.float32)
+    base = np.stack([90 + 0.6 * x, 120 + 0.3 * y, 70 + 0.2 * (x + y)], axis=2)
+    out = np.empty((n, 64, 64, 3), np.uint8)
+    for i in range(n):
+        img = base + rng.normal(0, 2.0, base.shape)
+        t = i * 0.07
+        cx = 32 + 20 * np.sin(t + y[:, 0] / 12)
+        mask = np.abs(x - cx[:, None]) < 2.5
+        img[mask] = (230, 225, 210)
+        out[i] = np.clip(img, 0, 255).astype(np.uint8)
+    return out, rng.normal(0, 0.1, (n, 2))
+
+
+def write_dataset(folder: Path, frames: np.ndarray, actions: np.ndarray, length: int) -> int:
+    folder.mkdir(parents=True)
+    names = tuple(f"a{j}" for j in range(actions.shape[1]))
+    n_eps = len(frames) // length
+    for e in range(n_eps):
+        facts = EpisodeFacts(episode_id=f"bench-{e:04d}", stream="labelled", domain="bench",
+                             source="bench", action_names=names,
+                             image_shape=(int(frames.shape[1]), int(frames.shape[2]),
+                                          int(frames.shape[3])))
+        with EpisodeWriter(folder, facts) as w:  # the recorder's defaults (flush_every 8, lz4)
+            for s in range(length):
+                i = e * length + s
+                w.image(s, frames[i], log_time_ns=1_000_000_000 + i * 100_000_000)
+                if s < length - 1:
+                    w.action(s, actions[i], log_time_ns=1_000_000_000 + i * 100_000_000)
+    return n_eps * length
+
+
+# --- (a) cold ------------------------------------------------------------------------------------
+
+def bench_cold(folder: Path, repeat: int) -> dict[str, Any]:
+    files = sorted(folder.glob("*.mcap"))
+
+    def decode_all() -> list[np.ndarray]:
+        return [read_episode(p).frames for p in files]
+
+    def scan_all() -> int:
+        return sum(EpisodeReader(p).steps for p in files)
+
+    def log_layer_frames() -> int:
+        return sum(len(EpisodeReader(p).frames()[1]) for p in files)
+
+    def decode_and_batch() -> int:
+        samples = 0
+        for p in files:
+            frames = read_episode(p).frames
+            a = np.arange(len(frames) - 1)
+            for start in range(0, len(a), BATCH):
+                idx = a[start : start + BATCH]
+                images_to_float(frames[idx])
+                images_to_float(frames[idx + 1])
+                samples += len(idx)
+        return samples
+
+    t_decode, frames = best(decode_all, repeat)
+    n = sum(len(f) for f in frames)
+    t_scan, _ = best(scan_all, repeat)
+    t_log, _ = best(log_layer_frames, repeat)
+    t_batch, samples = best(decode_and_batch, repeat)
+    prof = cProfile.Profile()
+    prof.enable()
+    decode_all()
+    prof.disable()
+    stats = pstats.Stats(prof)
+    top = sorted(((v[3], f"{Path(k[0]).name}:{k[2]}") for k, v in stats.stats.items()),  # type: ignore[attr-defined]
+                 reverse=True)
+    by_fn = {name: round(100 * ct / max(stats.total_tt, 1e-9), 1)  # type: ignore[attr-defined]
+             for ct, name in top if any(s in name for s in (
+                 "scan", "records", "read_episode", "decode_into", "imdecode", "cvtColor",
+                 "__init__", "actions", "breakup_chunk", "decode_image_msg"))}
+    return {"frames": n, "frames_per_s": n / t_decode, "scan_frames_per_s": n / t_scan,
+            "decode_only_frames_per_s": n / max(t_decode - t_scan, 1e-9),
+            "log_layer_frames_per_s": n / t_log, "samples_per_s_into_batches": samples / t_batch,
+            "profile_cumulative_pct": dict(list(by_fn.items())[:12])}
+
+
+# --- (b) warm ------------------------------------------------------------------------------------
+
+def bench_warm(folder: Path, repeat: int) -> dict[str, Any]:
+    index = DatasetIndex.open(folder)
+    out: dict[str, Any] = {}
+    mem = np.array(index.frames)  # the ceiling's plain in-memory array of the same frames
+    for name, ds in (("pairs", ObservationPairs(index, split=None)),
+                     ("triples", LabelledTriples(index, split=None))):
+        loader = BatchLoader(ds, batch_size=BATCH, seed=0)
+        for _ in loader:  # warm the page cache
+            pass
+
+        def warm(loader: BatchLoader = loader) -> int:
+            return sum(b["o"].shape[0] for b in loader)
+
+        sampler = SortedBatchSampler(len(ds), BATCH, seed=0)
+        batches = list(sampler.batches())
+        rows = list(ds.rows.values())
+
+        def ceiling(batches: list[np.ndarray] = batches,
+                    rows: list[np.ndarray] = rows) -> int:
+            n = 0
+            for idx in batches:
+                for r in rows:
+                    images_to_float(mem[r[idx]])
+                n += len(idx)
+            return n
+
+        def gather_only(batches: list[np.ndarray] = batches,
+                        rows: list[np.ndarray] = rows) -> int:
+            n = 0
+            for idx in batches:
+                for r in rows:
+                    mem[r[idx]]
+                n += len(idx)
+            return n
+
+        n = warm()
+        t = best_interleaved({"warm": warm, "ceiling": ceiling, "gather": gather_only}, repeat)
+        t_w, t_c, t_g = t["warm"], t["ceiling"], t["gather"]
+        out[name] = {"samples": n, "warm_samples_per_s": n / t_w,
+                     "ceiling_samples_per_s": n / t_c,
+                     "gather_only_samples_per_s": n / t_g,
+                     "warm_over_ceiling": t_c / t_w, "warm_over_gather_only": t_g / t_w}
+    return out
+
+
+# --- (c) rosbag ----------------------------------------------------------------------------------
+
+def write_vga_bag(path: Path, storage: str, frames: int, encoding: str = "rgb8") -> int:
+    from rosbags.rosbag1 import Writer as Writer1
+    from rosbags.rosbag2 import StoragePlugin
+    from rosbags.rosbag2 import Writer as Writer2
+    from rosbags.typesys import Stores, get_typestore
+
+    ros1 = storage == "ros1"
+    store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+    if ros1:
+        w: Any = Writer1(path)
+    else:
+        plugin = StoragePlugin.SQLITE3 if storage == "sqlite3" else StoragePlugin.MCAP
+        w = Writer2(path, version=9, storage_plugin=plugin)
+    w.open()
+    T = store.types
+    img_type = "sensor_msgs/msg/Image" if encoding == "rgb8" else \
+        "sensor_msgs/msg/CompressedImage"
+    ci = w.add_connection("/camera/image_raw", img_type, typestore=store)
+    ca = w.add_connection("/action", "std_msgs/msg/Float32MultiArray", typestore=store)
+    y, x = np.mgrid[0:480, 0:640]
+    base = np.stack([(x // 3) % 256, (y // 2) % 256, ((x + y) // 5) % 256], 2).astype(np.uint8)
+    ser = store.serialize_ros1 if ros1 else store.serialize_cdr
+    layout = T["std_msgs/msg/MultiArrayLayout"](dim=[], data_offset=0)
+    for i in range(frames):
+        t = 1_000_000_000 + i * 33_333_333
+        img = np.roll(base, i * 3, axis=1)
+        stamp = T["builtin_interfaces/msg/Time"](sec=t // 10**9, nanosec=t % 10**9)
+        header = (T["std_msgs/msg/Header"](seq=i, stamp=stamp, frame_id="cam") if ros1
+                  else T["std_msgs/msg/Header"](stamp=stamp, frame_id="cam"))
+        if encoding == "rgb8":
+            msg = T[img_type](header=header, height=480, width=640, encoding="rgb8",
+                              is_bigendian=0, step=1920, data=img.ravel())
+        else:
+            _, buf = cv2.imencode(".jpg", img[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, 90])
+            msg = T[img_type](header=header, format="jpeg", data=buf.ravel())
+        w.write(ci, t, ser(msg, img_type))
+        act = T["std_msgs/msg/Float32MultiArray"](layout=layout,
+                                                  data=np.array([0.1, i], np.float32))
+        w.write(ca, t + 5_000_000, ser(act, "std_msgs/msg/Float32MultiArray"))
+    w.close()
+    return 2 * frames
+
+
+def bench_rosbag(work: Path, frames: int, repeat: int) -> dict[str, Any]:
+    from rosbags.highlevel import AnyReader
+
+    from vpa.data.preprocess import Preprocess
+    from vpa.data.rosbag import convert_rosbag
+    from vpa.data.spec import ConvertSpec, TopicsSpec
+
+    spec = ConvertSpec(
+        topics=TopicsSpec(image="/camera/image_raw", action="/action"),
+        preprocess=Preprocess.from_dict({"steps": [
+            {"op": "crop", "x": 80, "y": 0, "width": 480, "height": 480}]}))
+    out: dict[str, Any] = {}
+    for storage, encoding in (("ros1", "rgb8"), ("sqlite3", "rgb8"), ("mcap", "rgb8"),
+                              ("sqlite3", "jpeg")):
+        bag = work / (f"{storage}-{encoding}" + (".bag" if storage == "ros1" else ""))
+        n = write_vga_bag(bag, storage, frames, encoding)
+
+        def read(bag: Path = bag) -> int:
+            count = 0
+            with AnyReader([bag]) as r:
+                for conn, _, raw in r.messages():
+                    r.deserialize(raw, conn.msgtype)
+                    count += 1
+            return count
+
+        def convert(bag: Path = bag, workers: int = 0) -> int:
+            dest = work / "converted"
+            shutil.rmtree(dest, ignore_errors=True)
+            return convert_rosbag([bag], spec, dest, workers=workers).messages
+
+        m, m2 = read(), convert()  # (also fills the page cache)
+        assert m == m2 == n
+        t = best_interleaved({"read": read, "convert": convert,
+                              "convert1": all_cores(partial(convert, bag, 1))}, repeat)
+        t_r, t_c, t_c1 = t["read"], t["convert"], t["convert1"]
+        out[f"{storage}-{encoding}"] = {
+            "messages": n, "bag_mb": round(sum(f.stat().st_size for f in (
+                [bag] if bag.is_file() else bag.iterdir())) / 2**20, 1),
+            "anyreader_msgs_per_s": n / t_r, "convert_msgs_per_s": n / t_c,
+            "convert_over_anyreader": t_r / t_c,
+            "convert_1_worker_msgs_per_s": n / t_c1,
+            "convert_1_worker_over_anyreader": t_r / t_c1}
+        shutil.rmtree(bag, ignore_errors=True) if bag.is_dir() else bag.unlink()
+    return out
+
+
+# --- main ----------------------------------------------------------------------------------------
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--frames", type=int, default=20_000, help="frames per dataset")
+    ap.add_argument("--episode-len", type=int, default=200)
+    ap.add_argument("--bag-frames", type=int, default=300, help="VGA frames per bag")
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--quick", action="store_true", help="small sizes, one repeat")
+    ap.add_argument("--only", choices=("datasets", "rosbag"), help="run one part")
+    ap.add_argument("--json", type=Path, help="also write the JSON to this file")
+    ap.add_argument("--no-pin", action="store_true",
+                    help="do not pin to one core (the 1-worker conversion needs a second)")
+    ap.add_argument("--work", type=Path, help="work folder (default: a temporary one)")
+    args = ap.parse_args()
+    if args.quick:
+        args.frames, args.episode_len, args.bag_frames, args.repeat = 2000, 100, 30, 1
+    core = sorted(os.sched_getaffinity(0))[0]
+    if not args.no_pin:
+        os.sched_setaffinity(0, {core})
+    torch.set_num_threads(1)
+    cv2.setNumThreads(1)
+    work = args.work or Path(tempfile.mkdtemp(prefix="vpa-bench-load-"))
+    results: dict[str, Any] = {"config": {"frames": args.frames, "episode_len": args.episode_len,
+                                          "batch": BATCH, "repeat": args.repeat,
+                                          "cpu_core": core, "bag_frames": args.bag_frames}}
+    try:
+        datasets = () if args.only == "rosbag" else (("sim", sim_frames),
+                                                     ("camera", camera_frames))
+        for name, make in datasets:
+            folder = work / name
+            frames, actions = make(args.frames)
+            t, n = best(partial(write_dataset, folder, frames, actions, args.episode_len), 1)
+            size = sum(p.stat().st_size for p in folder.glob("*.mcap"))
+            r: dict[str, Any] = {"frames": n, "bytes_per_frame": size / n,
+                                 "write_frames_per_s": n / t}
+            r["cold"] = bench_cold(folder, args.repeat)
+            t_build, _ = best(partial(build_index, folder, full=True), 1)
+            r["build_s"] = t_build
+            r["build_frames_per_s"] = n / t_build
+            r["warm"] = bench_warm(folder, args.repeat)
+            results[name] = r
+        if args.only in (None, "rosbag"):
+            results["rosbag"] = bench_rosbag(work, args.bag_frames, args.repeat)
+    finally:
+        if args.work is None:
+            shutil.rmtree(work, ignore_errors=True)
+    print_table(results)
+    text = json.dumps(results, indent=None, default=float)
+    print(text)
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=2, default=float))
+    return 0
+
+
+def print_table(r: dict[str, Any]) -> None:
+    if "sim" in r:
+        print_datasets(r)
+    if "rosbag" in r:
+        print("rosbag (VGA)      AnyReader msg/s  convert msg/s  ratio (>= 0.6)  "
+              "workers=1, all cores: msg/s  ratio")
+        for name, d in r["rosbag"].items():
+            print(f"{name:16}  {d['anyreader_msgs_per_s']:15.0f}  {d['convert_msgs_per_s']:13.0f}"
+                  f"  {d['convert_over_anyreader']:14.2f}  "
+                  f"{d['convert_1_worker_msgs_per_s']:27.0f}  "
+                  f"{d['convert_1_worker_over_anyreader']:.2f}")
+    print()
+
+
+def print_datasets(r: dict[str, Any]) -> None:
+    rows: list[tuple[str, ...]] = [("measure", "sim", "camera", "target")]
+    for label, get, target in (
+        ("bytes/frame on disk", lambda d: d["bytes_per_frame"], ""),
+        ("cold: decode frames/s", lambda d: d["cold"]["frames_per_s"], ">= 20000"),
+        ("cold: scan only frames/s", lambda d: d["cold"]["scan_frames_per_s"], ""),
+        ("cold: PNG decode only frames/s", lambda d: d["cold"]["decode_only_frames_per_s"], ""),
+        ("cold: EpisodeReader.frames() frames/s",
+         lambda d: d["cold"]["log_layer_frames_per_s"], ""),
+        ("cold: samples/s into batches", lambda d: d["cold"]["samples_per_s_into_batches"], ""),
+        ("build: frames/s", lambda d: d["build_frames_per_s"], ""),
+        ("warm pairs: samples/s", lambda d: d["warm"]["pairs"]["warm_samples_per_s"], ""),
+        ("ceiling pairs: samples/s", lambda d: d["warm"]["pairs"]["ceiling_samples_per_s"], ""),
+        ("warm / ceiling (pairs)", lambda d: d["warm"]["pairs"]["warm_over_ceiling"], ">= 0.5"),
+        ("warm / gather-only (pairs)", lambda d: d["warm"]["pairs"]["warm_over_gather_only"],
+         ""),
+        ("warm triples: samples/s", lambda d: d["warm"]["triples"]["warm_samples_per_s"], ""),
+        ("warm / ceiling (triples)", lambda d: d["warm"]["triples"]["warm_over_ceiling"],
+         ">= 0.5"),
+    ):
+        rows.append((label, *(_fmt(get(r[k])) for k in ("sim", "camera")), target))
+    width = [max(len(row[i]) for row in rows) for i in range(4)]
+    for row in rows:
+        print("  ".join(c.ljust(width[i]) for i, c in enumerate(row)))
+    print()
+
+
+def _fmt(v: float) -> str:
+    return f"{v:.2f}" if v < 10 else f"{v:,.0f}"
+
+
+if __name__ == "__main__":
+    sys.exit(main())

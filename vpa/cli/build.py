@@ -1,0 +1,46 @@
+"""``vpa build DATASET``: build or update the dataset index (``DATASET/index/``): episode and
+transition tables, the decoded frame cache, stats, splits and provenance. Incremental; delete
+``index/`` (or pass ``--full``) to rebuild from scratch — the result is the same."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from tqdm import tqdm
+
+from vpa.log.dataset import list_episodes
+
+NAME = "build"
+HELP = ("Build the dataset index (episodes + transitions tables, frame cache, stats, splits, "
+        "provenance) under DATASET/index/; only new or changed episodes are read.")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("dataset", type=Path, help="dataset folder of episode files")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the train/val split")
+    parser.add_argument("--val-fraction", type=float, default=0.1,
+                        help="fraction of each stream's episodes held out (default 0.1)")
+    parser.add_argument("--full", action="store_true", help="ignore the previous index")
+    parser.add_argument("--json", action="store_true", help="print the report as JSON")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Exit 0 when the index was written."""
+    from vpa.data.build import BuildConfig, build_index  # pyarrow: only when building
+
+    cfg = BuildConfig(seed=args.seed, val_fraction=args.val_fraction)
+    total = len(list_episodes(args.dataset))
+    with tqdm(total=total, unit="episode", disable=None, file=sys.stderr, leave=False) as bar:
+        report = build_index(args.dataset, config=cfg, full=args.full, progress=bar.update)
+    if args.json:
+        print(json.dumps(report.to_dict(), indent=2))
+    else:
+        streams = ", ".join(f"{k} {v}" for k, v in report.streams.items())
+        print(f"{report.folder}/index: {report.episodes} episodes ({streams}), "
+              f"{report.frames} frames; read {report.read}, reused {report.reused}, "
+              f"removed {report.removed}; {report.seconds:.1f} s\n"
+              f"index_sha256 {report.index_sha256}")
+    return 0

@@ -1,0 +1,140 @@
+"""``vpa convert rosbag|video``: import ROS bags or videos as episodes of a dataset folder.
+
+    vpa convert rosbag pokes.bag --spec recorders/rope-pr2.toml --out datasets/rope
+    vpa convert rosbag run1/ --image-topic /camera/image_raw --action-topic /poke --out DIR
+    vpa convert video by_hand.mp4 --spec recorders/rope-video.toml --out datasets/rope
+    vpa convert video 0 --domain rope --out datasets/rope           # camera 0, Ctrl-C ends
+
+Flags override the spec. Converting again skips the episodes already there.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from vpa.data.convert import ConvertReport
+from vpa.data.spec import ConvertSpec
+from vpa.errors import ConvertError
+
+NAME = "convert"
+HELP = "Import ROS1/ROS2 bags or videos (file or camera) as episodes of a dataset folder."
+
+
+def _common(p: argparse.ArgumentParser, out_required: bool = True) -> None:
+    p.add_argument("--spec", type=Path, help="conversion spec (TOML); see vpa.data.spec")
+    p.add_argument("--out", type=Path, required=out_required,
+                   help="dataset folder (created if missing)")
+    p.add_argument("--domain", help="domain of the episodes (overrides the spec)")
+    p.add_argument("--name", help="spec name recorded in the episodes (overrides the spec)")
+    p.add_argument("--max-frames", type=int, help="frames per episode ([episodes] max_frames)")
+    p.add_argument("--gap-s", type=float, help="a time gap (s) that starts a new episode")
+    p.add_argument("--stride", type=int, help="keep every n-th frame")
+    p.add_argument("--json", action="store_true", help="print the report as JSON")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="kind", metavar="KIND", required=True)
+    rb = sub.add_parser("rosbag", help="ROS1 .bag files, ROS2 bag folders, .db3/.mcap files",
+                        description="Convert ROS bags (read with rosbags' AnyReader).")
+    rb.add_argument("bags", nargs="+", type=Path, help="bags to convert, one after the other")
+    rb.add_argument("--image-topic", help="camera topic (Image or CompressedImage)")
+    rb.add_argument("--action-topic", help="action topic (labelled episodes)")
+    rb.add_argument("--state-topic", help="numeric state topic")
+    rb.add_argument("--reset-topic", help="a message here starts a new episode")
+    rb.add_argument("--max-age-s", type=float, help="largest action age at its frame (s)")
+    rb.add_argument("--workers", type=int, default=1,
+                    help="threads decoding/preprocessing images while the bag is read "
+                         "(default 1; 0: none)")
+    rb.add_argument("--list-topics", action="store_true",
+                    help="print each bag's topics and types, convert nothing")
+    _common(rb, out_required=False)
+    vd = sub.add_parser("video", help="a video file or a camera index",
+                        description="Convert a video file or camera into observation "
+                                    "episodes (cv2.VideoCapture).")
+    vd.add_argument("source", help="video file, or camera index (0, 1, ...)")
+    vd.add_argument("--fps", type=float, help="frame rate when the source has no timestamps")
+    vd.add_argument("--total-frames", type=int, help="stop after this many frames")
+    _common(vd)
+
+
+def resolve_spec(args: argparse.Namespace) -> ConvertSpec:
+    """The spec file (or the defaults) with the command's flags applied."""
+    spec = ConvertSpec.from_file(args.spec) if args.spec else ConvertSpec()
+    top = {k: v for k, v in (("domain", args.domain), ("name", args.name)) if v}
+    episodes: dict[str, Any] = {
+        k: v for k, v in (("max_frames", args.max_frames), ("gap_s", args.gap_s),
+                          ("stride", args.stride)) if v is not None}
+    topics: dict[str, Any] = {}
+    sync: dict[str, Any] = {}
+    video: dict[str, Any] = {}
+    if args.kind == "rosbag":
+        topics = {k: v for k, v in (("image", args.image_topic), ("action", args.action_topic),
+                                    ("state", args.state_topic)) if v}
+        if args.reset_topic:
+            episodes["reset_topic"] = args.reset_topic
+        if args.max_age_s is not None:
+            sync["max_age_s"] = args.max_age_s
+    else:
+        video = {k: v for k, v in (("fps", args.fps), ("max_frames", args.total_frames))
+                 if v is not None}
+    return dataclasses.replace(
+        spec, **top,
+        topics=dataclasses.replace(spec.topics, **topics),
+        sync=dataclasses.replace(spec.sync, **sync),
+        episodes=dataclasses.replace(spec.episodes, **episodes),
+        video=dataclasses.replace(spec.video, **video))
+
+
+def _summary(report: ConvertReport) -> str:
+    lines = [f"  {e.episode_id}  {e.frames:6d} frames  {e.status}"
+             + (f"  sync {e.sync['matched']}/{e.sync['frames']} matched, "
+                f"max skew {e.sync['max_skew_ns'] / 1e6:.1f} ms"
+                if "matched" in e.sync else "")
+             for e in report.episodes[:50]]
+    if len(report.episodes) > 50:
+        lines.append(f"  ... and {len(report.episodes) - 50} more")
+    lines.append(f"{report.written} episode(s) written, {report.existing} already there, "
+                 f"{report.too_short} too short; {report.frames} frames from "
+                 f"{report.messages} messages into {report.out}"
+                 + (" (stopped by Ctrl-C)" if report.interrupted else ""))
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Exit 0 when the conversion completed."""
+    if args.kind == "rosbag" and args.list_topics:
+        from vpa.data.rosbag import bag_topics
+
+        listing = {str(b): bag_topics(b) for b in args.bags}
+        if args.json:
+            print(json.dumps(listing, indent=2))
+        else:
+            for bag, topics in listing.items():
+                print(bag)
+                for name, (msgtype, count) in topics.items():
+                    print(f"  {name}  {msgtype}  {count}")
+        return 0
+    if args.out is None:
+        raise ConvertError("--out DIR is required (the dataset folder to write)")
+    spec = resolve_spec(args)
+    unit = "msg" if args.kind == "rosbag" else "frame"
+    with tqdm(unit=unit, disable=None, file=sys.stderr, leave=False) as bar:
+        if args.kind == "rosbag":
+            from vpa.data.rosbag import convert_rosbag
+
+            report = convert_rosbag(args.bags, spec, args.out, progress=bar.update,
+                                    workers=args.workers)
+        else:
+            from vpa.data.video import convert_video, parse_source
+
+            report = convert_video(parse_source(args.source), spec, args.out,
+                                   progress=bar.update)
+    print(json.dumps(report.to_dict(), indent=2) if args.json else _summary(report))
+    return 0
