@@ -13,8 +13,8 @@ Shape legend:
 
 Training pairs: positives are real one-step pairs, perturbed (the same small pixel shift for
 both images, independent Gaussian noise on each) so they look more like generated images;
-negatives are random pairs (the batch's next images shuffled) and, when given, generated
-pairs.
+negatives are random pairs (the batch's next images shuffled, perturbed the same way, so that
+only the pairing tells them from positives) and, when given, generated pairs.
 """
 
 from __future__ import annotations
@@ -130,7 +130,12 @@ def make_training_pairs(
     pos = perturb_pairs(
         o, o2, max_shift_px=config.max_shift_px, noise_std=config.noise_std, generator=generator
     )
-    negs = [shuffled_pairs(o, o2, generator)]
+    # Random negatives are real images too: perturb them exactly like the positives, or the
+    # perturbation itself gives the label away (a classifier trained with clean random
+    # negatives learned "noisy = feasible" and called every clean held-out pair infeasible).
+    neg_o, neg_o2 = shuffled_pairs(o, o2, generator)
+    negs = [perturb_pairs(neg_o, neg_o2, max_shift_px=config.max_shift_px,
+                          noise_std=config.noise_std, generator=generator)]
     if gen_o is not None and gen_o2 is not None:
         negs.append((gen_o, gen_o2))
     firsts = torch.cat([pos[0], *(a for a, _ in negs)])  # (N, C, 64, 64)
@@ -176,7 +181,10 @@ class ClassifierConfig(ConfigBase):
 
 PRESETS: dict[str, ClassifierConfig] = {
     "debug": ClassifierConfig(width=4),
-    "small": ClassifierConfig(width=16),
+    # No BatchNorm: with it, held-out pairs scored in eval mode (running statistics, as the
+    # planner scores them) lost half their positives against train-mode scoring (two-block:
+    # 53% vs 100%); without it, 97% held-out accuracy after 200 steps.
+    "small": ClassifierConfig(width=16, batchnorm=False),
     # Not sized in the paper: the Causal InfoGAN discriminator's filters (64..512).
     "paper": ClassifierConfig(),
 }
@@ -192,7 +200,10 @@ class TransitionClassifier(nn.Module):
         self.config = config
         c = config
         self.net = nn.Sequential(
-            down_stack(2 * c.channels, widths(c.width), batchnorm=c.batchnorm, dropout=c.dropout),
+            # DCGAN's N(0, 0.02) weights need BatchNorm after them; without it PyTorch's
+            # default initialisation keeps the signal alive through the stack.
+            down_stack(2 * c.channels, widths(c.width), batchnorm=c.batchnorm, dropout=c.dropout,
+                       dcgan_init=c.batchnorm),
             nn.Conv2d(8 * c.width, 1, 4),  # (B, 8W, 4, 4) -> (B, 1, 1, 1)
             nn.Flatten(0),  # (B,)
         )

@@ -118,7 +118,9 @@ class InverseConfig(ConfigBase):
 
 PRESETS: dict[str, InverseConfig] = {
     "debug": InverseConfig(width=4, feature_dim=8),
-    "small": InverseConfig(width=16, feature_dim=40),
+    # Dropout 0.1: at 16 filters the paper's 0.5 (for 64 filters) learned far slower
+    # (two-block, 60 s on one thread: RMSE 0.082 vs 0.036; predicting the mean gives 0.089).
+    "small": InverseConfig(width=16, feature_dim=40, dropout=0.1),
     "paper": InverseConfig(),
 }
 InverseConfig.PRESET_TABLE = PRESETS
@@ -151,6 +153,14 @@ class InverseModel(nn.Module):
             nn.Flatten(),  # (B, F)
             nn.Sigmoid(),
         )
+        # He initialisation for LeakyReLU(0.2). PyTorch's default shrinks the signal ~3x per
+        # layer; the difference image is mostly zeros, so after five unnormalised layers every
+        # feature sat at 0.5 +- 0.01 and training stayed at "predict the mean action" for
+        # hundreds of steps (two-block: for all of 1000).
+        for layer in self.trunk.modules():
+            if isinstance(layer, nn.Conv2d):
+                nn.init.kaiming_normal_(layer.weight, a=0.2, nonlinearity="leaky_relu")
+                nn.init.zeros_(layer.bias)  # type: ignore[arg-type]
         heads, seen = [], 0
         for dim in c.head_dims:
             heads.append(ActionHead(c.feature_dim + (seen if c.autoregressive else 0), dim))

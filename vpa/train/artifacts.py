@@ -57,35 +57,82 @@ def save_png(path: Path, rgb: np.ndarray) -> None:
     os.replace(tmp, path)
 
 
+# Loss-curve panels, drawn with OpenCV: milliseconds per picture where matplotlib took
+# seconds (a debug run was mostly plotting), so the PNG can be redrawn after every epoch.
+PANEL_W, PANEL_H, MARGIN = 300, 170, 34
+SPLIT_COLOURS = {"train": (31, 119, 180), "val": (255, 127, 14)}  # RGB
+FONT = cv2.FONT_HERSHEY_SIMPLEX
+
+
+def _text(img: np.ndarray, text: str, xy: tuple[int, int], scale: float = 0.38,
+          colour: tuple[int, int, int] = (40, 40, 40)) -> None:
+    cv2.putText(img, text, xy, FONT, scale, colour, 1, cv2.LINE_AA)
+
+
+def _panel(name: str, series: dict[str, tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """One metric: a box, its lines per split, value range on the left, epochs below."""
+    img = np.full((PANEL_H, PANEL_W, 3), 255, np.uint8)
+    x0, x1, y0, y1 = MARGIN + 16, PANEL_W - 8, 20, PANEL_H - 22  # plot area
+    cv2.rectangle(img, (x0, y0), (x1, y1), (160, 160, 160), 1)
+    _text(img, name, (x0, 14), 0.42)
+    xs = np.concatenate([x for x, _ in series.values()])
+    ys = np.concatenate([y for _, y in series.values()])
+    finite = ys[np.isfinite(ys)]
+    if not finite.size:
+        return img
+    lo, hi = float(finite.min()), float(finite.max())
+    pad = (hi - lo) * 0.05 or max(abs(hi) * 0.05, 1e-12)
+    lo, hi = lo - pad, hi + pad
+    e0, e1 = float(xs.min()), float(xs.max())
+    for split, (x, y) in series.items():
+        ok = np.isfinite(y)
+        u = x0 + (x[ok] - e0) / ((e1 - e0) or 1.0) * (x1 - x0)
+        v = y1 - (y[ok] - lo) / (hi - lo) * (y1 - y0)
+        pts = np.stack([u, v], axis=1).round().astype(np.int32)
+        colour = SPLIT_COLOURS.get(split, (0, 0, 0))
+        if len(pts) > 1:
+            cv2.polylines(img, [pts], False, colour, 1, cv2.LINE_AA)
+        for p in pts:
+            cv2.circle(img, (int(p[0]), int(p[1])), 2, colour, -1, cv2.LINE_AA)
+    _text(img, f"{hi:.4g}", (2, y0 + 8), 0.32)
+    _text(img, f"{lo:.4g}", (2, y1), 0.32)
+    _text(img, f"{e0:.0f}", (x0 - 3, PANEL_H - 8), 0.32)
+    _text(img, f"epoch {e1:.0f}", (x1 - 52, PANEL_H - 8), 0.32)
+    return img
+
+
 def plot_losses(cols: dict[str, list], path: Path, title: str) -> None:
-    """One panel per metric name, train and val lines against epoch."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    """One panel per metric name, train and val lines against epoch (1-based)."""
     names = sorted(set(cols["name"]))
     if not names:
         return
-    ncol = min(4, len(names))
-    nrow = (len(names) + ncol - 1) // ncol
-    fig, axes = plt.subplots(nrow, ncol, figsize=(3.2 * ncol, 2.4 * nrow), squeeze=False)
-    for ax, name in zip(axes.flat, names, strict=False):
-        for split in ("train", "val"):
-            xs = [e for e, s, n in zip(cols["epoch"], cols["split"], cols["name"], strict=True)
-                  if s == split and n == name]
-            ys = [v for v, s, n in zip(cols["value"], cols["split"], cols["name"], strict=True)
-                  if s == split and n == name]
-            if xs:
-                ax.plot(np.asarray(xs) + 1, ys, marker=".", label=split)
-        ax.set_title(name, fontsize=8)
-        ax.tick_params(labelsize=7)
-    for ax in list(axes.flat)[len(names):]:
-        ax.axis("off")
-    axes.flat[0].legend(fontsize=7)
-    fig.suptitle(title, fontsize=9)
-    fig.tight_layout()
+    epoch = np.asarray(cols["epoch"], float) + 1
+    value = np.asarray(cols["value"], float)
+    split = np.asarray(cols["split"])
+    name = np.asarray(cols["name"])
+    panels = []
+    for n in names:
+        series = {}
+        for sp in SPLIT_COLOURS:
+            m = (name == n) & (split == sp)
+            if m.any():
+                order = np.argsort(epoch[m], kind="stable")
+                series[sp] = (epoch[m][order], value[m][order])
+        panels.append(_panel(n, series))
+    ncol = min(4, len(panels))
+    nrow = -(-len(panels) // ncol)
+    blank = np.full_like(panels[0], 255)
+    panels += [blank] * (nrow * ncol - len(panels))
+    body = np.concatenate([np.concatenate(panels[r * ncol:(r + 1) * ncol], axis=1)
+                           for r in range(nrow)], axis=0)
+    head = np.full((26, body.shape[1], 3), 255, np.uint8)
+    _text(head, title, (8, 18), 0.5)
+    x = body.shape[1] - 120
+    for sp, colour in SPLIT_COLOURS.items():
+        cv2.line(head, (x, 13), (x + 16, 13), colour, 2)
+        _text(head, sp, (x + 20, 18), 0.42)
+        x += 60
+    picture = np.concatenate([head, body], axis=0)  # (H, W, 3) RGB
     tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=80)
-    plt.close(fig)
+    cv2.imwrite(str(tmp), picture[:, :, ::-1])
     os.replace(tmp, path)

@@ -6,6 +6,7 @@ the model config as a dict (to rebuild the architecture through the model regist
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 from typing import Any
@@ -26,7 +27,8 @@ def save(path: Path, *, model_name: str, model: nn.Module,
     payload = {
         "format": 1,
         "model_name": model_name,
-        "model_config": model.config.to_dict(),  # type: ignore[union-attr,operator]
+        # JSON round trip: plain values only (a numpy scalar would not load weights_only)
+        "model_config": json.loads(json.dumps(model.config.to_dict())),  # type: ignore
         "model": model.state_dict(),
         "optimizers": {k: o.state_dict() for k, o in optimizers.items()},
         "epoch": epoch,
@@ -58,17 +60,32 @@ def load(path: Path, map_location: str | torch.device = "cpu") -> dict[str, Any]
     return payload
 
 
+def checkpoint_path(path: str | Path) -> Path:
+    """The checkpoint file meant by ``path``: itself, or a run directory's last checkpoint."""
+    p = Path(path)
+    return p / CKPT_DIR / LAST if p.is_dir() else p
+
+
 def load_model(path: str | Path, map_location: str | torch.device = "cpu") -> nn.Module:
     """Rebuild a model from a checkpoint file or a run directory (its last checkpoint).
 
+    Args:
+        path: a checkpoint file or a run directory.
+        map_location: device for the weights.
+
+    Returns:
+        The model, in eval mode.
+
     Raises:
-        ModelError: no checkpoint, or it does not match its config.
+        ModelError: no checkpoint, not a vpa checkpoint, or weights that do not match its
+            config.
     """
-    p = Path(path)
-    if p.is_dir():
-        p = p / CKPT_DIR / LAST
+    p = checkpoint_path(path)
     payload = load(p, map_location)
-    model = build_model(payload["model_name"], payload["model_config"])
+    try:
+        model = build_model(payload["model_name"], payload["model_config"])
+    except KeyError as exc:
+        raise ModelError(f"{p}: checkpoint lacks {exc}; not a vpa model checkpoint") from exc
     try:
         model.load_state_dict(payload["model"])
     except RuntimeError as exc:

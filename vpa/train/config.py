@@ -94,10 +94,31 @@ SCHEDULES: dict[str, dict[str, Any]] = {
     "paper": {"epochs": 100, "batch_size": 64, "device": "auto"},
 }
 
+# Per model, on top of the preset's schedule: key "*" for every preset, else a preset name.
+# The GAN keeps DCGAN's Adam (2e-4, beta1 0.5); the regressions train faster with the usual
+# (1e-3, beta1 0.9). Measured on two-block, small preset, one CPU thread, 60 s each: the
+# inverse model at (2e-4, 0.5) stayed at the mean action (RMSE 0.090 vs 0.089 for the mean)
+# for 1000 steps; at (1e-3, 0.9) it reached 0.036. (See tools/bench_train.py and issue 5.)
+MODEL_SCHEDULES: dict[str, dict[str, dict[str, Any]]] = {
+    "inverse": {"*": {"lr": 1e-3, "beta1": 0.9},
+                # 1.8k labelled pairs: batch 32 for more updates; ~2 min on one thread
+                "small": {"batch_size": 32, "epochs": 30}},
+}
+
+
+def schedule(model: str, preset: str) -> dict[str, Any]:
+    """The schedule fields of ``model`` at ``preset`` (preset, then the model's own)."""
+    out = dict(SCHEDULES.get(preset, {}))
+    per_model = MODEL_SCHEDULES.get(model, {})
+    out.update(per_model.get("*", {}))
+    out.update(per_model.get(preset, {}))
+    return out
+
 
 def resolve(model: str, dataset: str, out: str, preset: str = "small",
             **overrides: Any) -> TrainConfig:
-    """The config of a job: the preset's schedule, then ``overrides`` (None values skipped).
+    """The config of a job: the preset's schedule, the model's own schedule on top
+    (``MODEL_SCHEDULES``), then ``overrides`` (None values skipped).
 
     Raises:
         SpecError: unknown preset or key, or an invalid value.
@@ -105,6 +126,6 @@ def resolve(model: str, dataset: str, out: str, preset: str = "small",
     if preset not in SCHEDULES:
         raise SpecError(f"train config: preset {preset!r} is not one of {sorted(SCHEDULES)}")
     values: dict[str, Any] = {"model": model, "dataset": dataset, "out": out, "preset": preset}
-    values.update(SCHEDULES[preset])
+    values.update(schedule(model, preset))
     values.update({k: v for k, v in overrides.items() if v is not None})
     return TrainConfig.from_dict(values)

@@ -1,15 +1,19 @@
 """The trainer's view of a dataset: sample sets over the index and its frame cache.
 
 Everything is read through ``DATASET/index`` (built on demand, incrementally): frames come
-from the uint8 cache, so an epoch never decodes a PNG. Batches are gathered with one sorted
-fancy-index per batch and converted to float in [-1, 1] at batch level.
+from the uint8 cache, so an epoch never decodes a PNG. A batch's o and o' are gathered with
+one sorted fancy-index, converted to contiguous float (B, C, H, W) in [-1, 1] at batch level,
+by a background thread a couple of batches ahead of the training step.
 """
 
 from __future__ import annotations
 
+import queue
+import threading
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -49,8 +53,10 @@ class TrainData:
 
     def __init__(self, index: DatasetIndex) -> None:
         self.index = index
-        self.frames = np.asarray(index.frames)  # page the cache in once (datasets are small)
-        self.contexts = np.asarray(index.context)
+        # Read the caches into memory once, channels first: a batch is then one contiguous
+        # gather and one cast (the datasets are small: 30k 64x64x3 frames are 0.4 GB).
+        self.frames = _channels_first(index.frames)  # (N, C, H, W) uint8
+        self.contexts = _channels_first(index.context)  # (K, C, H, W) uint8
         c = index.image_shape[2]
         self.channels = c
         ep_of_row = index.column("episode")
@@ -71,6 +77,9 @@ class TrainData:
         labelled = has_action & (stream == STREAM_LABELLED)
         self.has_labelled = bool(labelled.any())
         self.has_context = bool(len(self.contexts)) and bool((ctx_of_ep >= 0).any())
+        with_frames = np.unique(ep_of_row[ok])
+        self.episodes_without_context = [str(self._ep_ids[e]) for e in with_frames
+                                         if ctx_of_ep[e] < 0]
         used = ctx_of_ep[ctx_of_ep >= 0]
         self.context_varies = bool(
             len(used) > 1 and np.any(self.contexts[used] != self.contexts[used[0]]))
@@ -110,24 +119,44 @@ class TrainData:
         return min(n, max_batches) if max_batches else n
 
     def batches(self, kind: str, split: str, batch_size: int, rng: np.random.Generator, *,
-                max_batches: int = 0, device: torch.device | None = None
-                ) -> Iterator[dict[str, Tensor]]:
+                max_batches: int = 0, device: torch.device | None = None,
+                context: bool = True, prefetch: int = 2) -> Iterator[dict[str, Tensor]]:
         """Shuffled batches of one epoch (the last one may be smaller).
+
+        Args:
+            kind: ``pairs`` (every stream) or ``labelled``.
+            split: ``train`` or ``val``.
+            batch_size: samples per batch.
+            rng: draws the order.
+            max_batches: stop after this many (0: the whole split).
+            device: where the tensors go.
+            context: gather the context images too (when the dataset has them); jobs that
+                do not read them save a third image gather per batch.
+            prefetch: batches a background thread prepares ahead while the model computes
+                (0: none). The batches and their order do not depend on it.
 
         Raises:
             DatasetError: ``kind`` is unknown.
         """
         if (kind, split) not in self._sets:
             raise DatasetError(f"unknown sample set {kind!r}/{split!r}")
-        s = self._sets[(kind, split)]
+        made = self._batches(self._sets[(kind, split)], kind, split, batch_size, rng,
+                             max_batches, device, context)
+        return _prefetched(made, prefetch) if prefetch > 0 else made
+
+    def _batches(self, s: SampleSet, kind: str, split: str, batch_size: int,
+                 rng: np.random.Generator, max_batches: int, device: torch.device | None,
+                 context: bool) -> Iterator[dict[str, Tensor]]:
         order = rng.permutation(len(s))
         n = self.num_batches(kind, split, batch_size, max_batches)
         for b in range(n):
             idx = np.sort(order[b * batch_size:(b + 1) * batch_size])
-            out = {OBS: self._images(self.frames, s.frame[idx], device),
-                   NEXT_OBS: self._images(self.frames, s.next_frame[idx], device)}
-            if self.has_context:
-                rows = np.maximum(s.context[idx], 0)
+            # o and o' in one gather and one conversion: (2B, C, H, W), split into two views
+            both = self._images(self.frames, np.concatenate([s.frame[idx], s.next_frame[idx]]),
+                                device)
+            out = {OBS: both[:len(idx)], NEXT_OBS: both[len(idx):]}
+            if context and self.has_context:
+                rows = np.maximum(s.context[idx], 0)  # C3IGAN refuses data with gaps
                 out[CONTEXT] = self._images(self.contexts, rows, device)
             if s.action is not None:
                 out[ACTION] = torch.as_tensor(s.action[idx], dtype=torch.float32, device=device)
@@ -137,9 +166,62 @@ class TrainData:
 
     @staticmethod
     def _images(cache: np.ndarray, rows: np.ndarray, device: torch.device | None) -> Tensor:
-        x = torch.from_numpy(np.ascontiguousarray(cache[rows]))  # (B, H, W, C) uint8
-        x = x.to(device=device).permute(0, 3, 1, 2).float()  # (B, C, H, W)
-        return x.div_(127.5).sub_(1.0)
+        # Contiguous (B, C, H, W) floats: a channels-last batch made the convolutions ~15%
+        # slower on the CPU (small CIGAN step, batch 64: 470 -> 390 ms).
+        x = torch.from_numpy(cache[rows])  # (B, C, H, W) uint8, a fresh contiguous array
+        return x.to(device=device).float().div_(127.5).sub_(1.0)
+
+
+def _channels_first(cache: np.ndarray) -> np.ndarray:
+    """(N, H, W, C) uint8 (memory-mapped) -> (N, C, H, W) uint8 in memory."""
+    return np.ascontiguousarray(np.asarray(cache).transpose(0, 3, 1, 2))
+
+
+_END = object()
+
+
+def _prefetched(items: Iterator[dict[str, Tensor]], depth: int
+                ) -> Iterator[dict[str, Tensor]]:
+    """``items``, produced by a background thread up to ``depth`` ahead.
+
+    Gathering and converting a batch (numpy fancy indexing, torch casts) releases the GIL,
+    so it overlaps with the training step. An error in the thread is raised here; closing
+    the iterator early (``break``) stops the thread.
+    """
+    q: queue.Queue[Any] = queue.Queue(maxsize=depth)
+    stop = threading.Event()
+
+    def put(item: Any) -> bool:
+        while not stop.is_set():
+            try:
+                q.put(item, timeout=0.05)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def work() -> None:
+        try:
+            for item in items:
+                if not put(item):
+                    return
+            put(_END)
+        except BaseException as exc:  # handed to the consumer, raised there
+            put(exc)
+
+    thread = threading.Thread(target=work, name="vpa-batches", daemon=True)
+    thread.start()
+    try:
+        while True:
+            item = q.get()
+            if item is _END:
+                return
+            if isinstance(item, BaseException):
+                raise item
+            yield item
+    finally:
+        stop.set()
+        thread.join()
 
 
 def _action_bounds(domain: str, cols: list[str],
@@ -167,12 +249,23 @@ def _action_bounds(domain: str, cols: list[str],
 
 def load_train_data(dataset: str | Path, *, seed: int = 0,
                     val_fraction: float = 0.1) -> TrainData:
-    """Build (incrementally) and open the index of ``dataset``, then its sample sets.
+    """Open the index of ``dataset`` (built or updated first when missing, stale or split
+    with another seed or fraction), then its sample sets.
+
+    An index that is fresh and split as asked is only read, never rewritten: several jobs
+    can train from one dataset at the same time.
 
     Raises:
         DatasetError: no such folder, no episodes, or no transitions.
     """
     from vpa.data.index import BuildConfig
 
-    build_index(dataset, config=BuildConfig(seed=seed, val_fraction=val_fraction))
+    want = BuildConfig(seed=seed, val_fraction=val_fraction)
+    try:
+        index = DatasetIndex.open(dataset)
+        if index.provenance.get("config") == asdict(want):
+            return TrainData(index)
+    except DatasetError:
+        pass  # no index yet, or a stale one: build it
+    build_index(dataset, config=want)
     return TrainData(DatasetIndex.open(dataset))

@@ -15,13 +15,23 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from vpa.data.index import file_sha256
 from vpa.errors import TrainError
 from vpa.models import cigan as cigan_mod
 from vpa.models import classifier as clf_mod
 from vpa.models import inverse as inv_mod
 from vpa.models import vae as vae_mod
-from vpa.models.common import ACTION, ACTION_CHOICE, CONTEXT, GEN_NEXT_OBS, GEN_OBS, NEXT_OBS, OBS
-from vpa.models.registry import make_config, make_model
+from vpa.models.common import (
+    ACTION,
+    ACTION_CHOICE,
+    CONTEXT,
+    GEN_NEXT_OBS,
+    GEN_OBS,
+    NEXT_OBS,
+    OBS,
+    check_keys,
+)
+from vpa.models.registry import entry, make_config, make_model
 from vpa.train.config import TrainConfig
 from vpa.train.data import TrainData
 
@@ -61,7 +71,13 @@ class Job(ABC):
         rng = np.random.default_rng([self.cfg.seed, epoch, 0 if split == "train" else 1])
         cap = self.cfg.max_steps_per_epoch if split == "train" else 0
         yield from self.data.batches(self.samples_kind, split, self.cfg.batch_size, rng,
-                                     max_batches=cap, device=self.device)
+                                     max_batches=cap, device=self.device,
+                                     context=self.needs_context)
+
+    @property
+    def needs_context(self) -> bool:
+        """Whether the job reads context images (default: no)."""
+        return False
 
     @abstractmethod
     def step(self, batch: dict[str, Tensor], opt: dict[str, torch.optim.Optimizer], epoch: int,
@@ -75,6 +91,10 @@ class Job(ABC):
     def samples(self, epoch: int, gen: torch.Generator) -> np.ndarray | None:
         """A uint8 (H, W, 3) picture of what the model does now, or None."""
         return None
+
+    def provenance(self) -> dict[str, Any]:
+        """What else the run was made from, for ``provenance.json`` (default: nothing)."""
+        return {}
 
 
 def _single_step(model: nn.Module, loss_fn: Any, batch: dict[str, Tensor],
@@ -112,10 +132,22 @@ class CiganJob(Job):
     name = "cigan"
 
     def check_data(self) -> None:
-        if self.cfg.model_overrides.get("context") and not self.data.has_context:
+        if not self.cfg.model_overrides.get("context", self.data.context_varies):
+            return
+        if not self.data.has_context:
             raise TrainError(f"{self.cfg.dataset}: C3IGAN (context=true) needs context images "
                              "(/observation/context) and this dataset has none; record a domain "
                              "with obstacles or train without context")
+        missing = self.data.episodes_without_context
+        if missing:
+            raise TrainError(f"{self.cfg.dataset}: C3IGAN needs a context image in every "
+                             f"episode; {len(missing)} have none, e.g. {missing[0]!r}; move "
+                             "them to another dataset or train with --set context=false")
+
+    @property
+    def needs_context(self) -> bool:
+        """C3IGAN reads the context images."""
+        return bool(self.model.config.context)  # type: ignore[union-attr]
 
     def default_overrides(self) -> dict[str, Any]:
         # C3IGAN when the obstacles change between episodes (rope-moving, random walls).
@@ -206,8 +238,9 @@ class InverseJob(Job):
 
     def default_overrides(self) -> dict[str, Any]:
         low, high = self.data.action_low, self.data.action_high
-        out: dict[str, Any] = {"channels": self.data.channels,
-                               "action_low": tuple(low), "action_high": tuple(high)}
+        out: dict[str, Any] = {"channels": self.data.channels,  # plain floats, not numpy
+                               "action_low": tuple(float(v) for v in low),
+                               "action_high": tuple(float(v) for v in high)}
         n = len(low)
         out["head_dims"] = (2, 2) if n == 4 else (n,)
         out["n_choices"] = self.data.n_choices
@@ -253,24 +286,49 @@ class ClassifierJob(Job):
     def __init__(self, cfg: TrainConfig, data: TrainData, device: torch.device) -> None:
         super().__init__(cfg, data, device)
         self.generator_model: cigan_mod.CIGAN | None = None
+        self.generator_sha256 = ""
         if cfg.cigan_model:
-            from vpa.train.checkpoint import load_model
+            from vpa.train.checkpoint import checkpoint_path, load_model
 
             g = load_model(cfg.cigan_model, map_location=device)
             if not isinstance(g, cigan_mod.CIGAN):
-                raise TrainError(f"{cfg.cigan_model}: not a CIGAN run")
+                raise TrainError(f"{cfg.cigan_model}: not a CIGAN run (--cigan wants the run "
+                                 "directory of `vpa train cigan ...`)")
+            if g.config.channels != data.channels:
+                raise TrainError(f"{cfg.cigan_model}: a CIGAN of {g.config.channels}-channel "
+                                 f"images; {cfg.dataset} has {data.channels} channels")
+            if g.config.context and not data.has_context:
+                raise TrainError(f"{cfg.cigan_model}: a C3IGAN needs context images and "
+                                 f"{cfg.dataset} has none")
             self.generator_model = g
+            self.generator_sha256 = file_sha256(checkpoint_path(cfg.cigan_model))
+
+    @property
+    def needs_context(self) -> bool:
+        """A C3IGAN's negatives are drawn onto the batch's context images."""
+        return self.generator_model is not None and bool(self.generator_model.config.context)
+
+    def provenance(self) -> dict[str, Any]:
+        """The CIGAN checkpoint of the generated negatives (path and sha256), if any."""
+        if self.generator_model is None:
+            return {}
+        return {"cigan_model": self.cfg.cigan_model, "cigan_checkpoint_sha256":
+                self.generator_sha256}
+
+    def _generate(self, batch: dict[str, Tensor], gen: torch.Generator) -> tuple[Tensor, Tensor]:
+        g = self.generator_model
+        assert g is not None
+        n = batch[OBS].shape[0]
+        s = g.sample_prior(n, generator=gen)
+        s2 = g.sample_next(s, 1, generator=gen)[:, 0]
+        ctx = batch.get(CONTEXT) if g.config.context else None
+        return g.generate(s, s2, context=ctx, generator=gen)
 
     def _with_generated(self, batch: dict[str, Tensor], gen: torch.Generator) -> dict[str, Tensor]:
-        g = self.generator_model
-        if g is None:
+        if self.generator_model is None:
             return batch
         with torch.no_grad():
-            n = batch[OBS].shape[0]
-            s = g.sample_prior(n, generator=gen)
-            s2 = g.sample_next(s, 1, generator=gen)[:, 0]
-            ctx = batch.get(CONTEXT) if g.config.context else None
-            o, o2 = g.generate(s, s2, context=ctx, generator=gen)
+            o, o2 = self._generate(batch, gen)
         return {**batch, GEN_OBS: o, GEN_NEXT_OBS: o2}
 
     def step(self, batch: dict[str, Tensor], opt: dict[str, torch.optim.Optimizer], epoch: int,
@@ -280,21 +338,44 @@ class ClassifierJob(Job):
 
     @torch.no_grad()
     def evaluate(self, epoch: int, gen: torch.Generator) -> dict[str, float]:
-        """Accuracy on held-out real pairs (positives) vs shuffled pairs (negatives)."""
+        """Held-out accuracy on the validation episodes.
+
+        Real one-step pairs (``tpr``) and shuffled pairs (``tnr``) are perturbed as in
+        training, so that only the pairing tells them apart; generated pairs (``tnr_generated``,
+        with a CIGAN) are scored as drawn, as the planner scores them. ``accuracy`` weighs
+        positives and negatives equally (negative kinds equally among themselves);
+        ``tpr_clean`` is the rate on unperturbed real pairs.
+        """
         m = self.model
         assert isinstance(m, clf_mod.TransitionClassifier)
+        c = m.config
         m.eval()
-        tp = tn = n = 0
+        tp = tp_clean = tn = tn_gen = n = 0
         for batch in self.batches("val", epoch):
             o, o2 = batch[OBS], batch[NEXT_OBS]
             if o.shape[0] < 2:
                 continue
-            neg_o, neg_o2 = clf_mod.shuffled_pairs(o, o2, generator=gen)
-            tp += int((m.prob(o, o2) > 0.5).sum())
-            tn += int((m.prob(neg_o, neg_o2) <= 0.5).sum())
+            neg = clf_mod.shuffled_pairs(o, o2, generator=gen)
+            pos = clf_mod.perturb_pairs(o, o2, max_shift_px=c.max_shift_px,
+                                        noise_std=c.noise_std, generator=gen)
+            neg = clf_mod.perturb_pairs(*neg, max_shift_px=c.max_shift_px,
+                                        noise_std=c.noise_std, generator=gen)
+            tp += int((m.prob(*pos) > 0.5).sum())
+            tp_clean += int((m.prob(o, o2) > 0.5).sum())
+            tn += int((m.prob(*neg) <= 0.5).sum())
+            if self.generator_model is not None:
+                tn_gen += int((m.prob(*self._generate(batch, gen)) <= 0.5).sum())
             n += o.shape[0]
         m.train()
-        return {"accuracy": (tp + tn) / (2 * n), "tpr": tp / n, "tnr": tn / n} if n else {}
+        if not n:
+            return {}
+        out = {"tpr": tp / n, "tnr": tn / n, "tpr_clean": tp_clean / n}
+        if self.generator_model is not None:
+            out["tnr_generated"] = tn_gen / n
+            out["accuracy"] = 0.5 * out["tpr"] + 0.25 * (out["tnr"] + out["tnr_generated"])
+        else:
+            out["accuracy"] = 0.5 * (out["tpr"] + out["tnr"])
+        return out
 
 
 # --- VAE -------------------------------------------------------------------------------------
@@ -335,14 +416,29 @@ class VaeJob(Job):
 JOBS: dict[str, type[Job]] = {j.name: j for j in (CiganJob, InverseJob, ClassifierJob, VaeJob)}
 
 
-def make_job(cfg: TrainConfig, data: TrainData, device: torch.device) -> Job:
-    """The job of ``cfg.model``.
+def check_job(cfg: TrainConfig) -> None:
+    """Check what can be checked without data: the model, its preset, its config keys.
 
     Raises:
-        TrainError: unknown model or the dataset lacks what it needs.
+        TrainError: not a trainable model.
+        ModelError: the model has no such preset, or an override is not one of its keys.
     """
     if cfg.model not in JOBS:
         raise TrainError(f"cannot train {cfg.model!r}; trainable models are {sorted(JOBS)} "
                          "(the Q-network is fitted per goal by the batch-RL baseline)")
     make_config(cfg.model, cfg.preset)  # preset name check with the model's own message
+    check_keys(entry(cfg.model).config, cfg.model_overrides)  # values are checked with data
+    if cfg.cigan_model and cfg.model != "classifier":
+        raise TrainError(f"--cigan is for the classifier (generated negatives), not for "
+                         f"{cfg.model!r}; drop it")
+
+
+def make_job(cfg: TrainConfig, data: TrainData, device: torch.device) -> Job:
+    """The job of ``cfg.model``.
+
+    Raises:
+        TrainError: unknown model or the dataset lacks what it needs.
+        ModelError: unknown preset or model config key, or an invalid value.
+    """
+    check_job(cfg)
     return JOBS[cfg.model](cfg, data, device)

@@ -3,11 +3,12 @@
     result = train(resolve("inverse", "datasets/bw", "runs/bw-inverse", preset="small"))
 
 A run directory holds ``config.json`` (resolved config), ``model.json`` (model config),
-``provenance.json`` (seed, dataset index hash, the episode ids of each split, vpa version),
-``checkpoints/last.pt`` (+ one per checkpointed epoch), ``metrics.parquet``, ``losses.png`` and
-``samples/epoch_NNN.png``. Re-running the same command resumes from the last checkpoint;
-randomness is re-seeded from (seed, epoch) at every epoch start, so a resumed run equals an
-uninterrupted one.
+``provenance.json`` (seed, dataset index hash, the episode ids of each split, vpa version, and
+for a classifier the CIGAN checkpoint it drew negatives from), ``checkpoints/last.pt``
+(rewritten every ``checkpoint_every`` epochs and at the end), ``metrics.parquet``,
+``losses.png``, ``samples/epoch_NNN.png`` and ``result.json``. Re-running the same command
+resumes from the last checkpoint; randomness is re-seeded from (seed, epoch) at every epoch
+start, so a resumed run equals an uninterrupted one.
 """
 
 from __future__ import annotations
@@ -23,11 +24,11 @@ import numpy as np
 import torch
 
 from vpa import __version__
-from vpa.errors import TrainError
+from vpa.errors import TrainError, VpaError
 from vpa.train import artifacts, checkpoint
 from vpa.train.config import TrainConfig
 from vpa.train.data import TrainData, load_train_data
-from vpa.train.jobs import Job, make_job
+from vpa.train.jobs import Job, check_job, make_job
 
 
 @dataclass
@@ -42,6 +43,8 @@ class Result:
     final: dict[str, float] = field(default_factory=dict)
     resumed_from_epoch: int = 0
     data_wait_share: float = 0.0
+    steps_per_s: float = 0.0
+    """Optimisation steps per second of this call, data waits included (not evaluation)."""
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able."""
@@ -62,13 +65,38 @@ def _write_json(path: Path, obj: Any) -> None:
     os.replace(tmp, path)
 
 
+# Fields a resumed run may change: how long to train and where and how fast to compute.
+RESUMABLE_CHANGES = ("epochs", "threads", "device")
+
+
 def _check_resume(run: Path, cfg: TrainConfig) -> None:
-    saved = json.loads((run / "config.json").read_text())
-    mine = cfg.to_dict()
-    differ = sorted(k for k in mine if k != "epochs" and saved.get(k) != mine[k])
+    path = run / "config.json"
+    try:
+        saved = json.loads(path.read_text())
+        TrainConfig.from_dict(saved)
+    except (OSError, ValueError, TypeError, VpaError) as exc:
+        raise TrainError(f"{run} is not a vpa training run ({path}: {exc}); choose another "
+                         "--out") from exc
+    mine = json.loads(json.dumps(cfg.to_dict()))  # as saved: tuples become lists
+    differ = sorted(k for k in mine if k not in RESUMABLE_CHANGES and saved.get(k) != mine[k])
     if differ:
         raise TrainError(f"{run} is a run with a different config ({', '.join(differ)} differ); "
                          "resume with the same settings or choose another --out")
+
+
+def _check_same_data(run: Path, data: TrainData) -> None:
+    """A resumed run must go on with the data it started on (its provenance would lie)."""
+    path = run / "provenance.json"
+    if not path.is_file():
+        return
+    try:
+        saved = json.loads(path.read_text()).get("index_hash")
+    except (OSError, ValueError, AttributeError) as exc:
+        raise TrainError(f"{path} is unreadable ({exc}); choose another --out") from exc
+    if saved != data.index_hash:
+        raise TrainError(f"{run} was trained on another version of the dataset (index hash "
+                         f"{str(saved)[:12]}…, now {data.index_hash[:12]}…); train into a new "
+                         "--out")
 
 
 def train(cfg: TrainConfig, *, progress: bool = True, data: TrainData | None = None) -> Result:
@@ -86,27 +114,46 @@ def train(cfg: TrainConfig, *, progress: bool = True, data: TrainData | None = N
         TrainError: bad config for this dataset, a conflicting run directory, non-finite loss.
         DatasetError: the dataset is missing or lacks what the model needs.
     """
+    check_job(cfg)  # an unknown model, preset or model key fails before any data is read
     run = Path(cfg.out)
+    if run.exists() and not run.is_dir():
+        raise TrainError(f"{run} is a file, not a run directory; choose another --out")
     if run.exists() and any(run.iterdir()) and not (run / "config.json").is_file():
-        raise TrainError(f"{run} exists and is not a vpa run; choose another --out")
+        raise TrainError(f"{run} exists and is not a vpa run (no config.json); choose another "
+                         "--out")
     resuming = (run / "config.json").is_file()
     if resuming:
         _check_resume(run, cfg)
+    device = _device(cfg.device)
+    threads_before = torch.get_num_threads()
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
-    device = _device(cfg.device)
+    try:
+        return _train(cfg, run, resuming, device, progress, data)
+    finally:
+        torch.set_num_threads(threads_before)
+
+
+def _train(cfg: TrainConfig, run: Path, resuming: bool, device: torch.device, progress: bool,
+           data: TrainData | None) -> Result:
     data = data or load_train_data(cfg.dataset, seed=cfg.seed, val_fraction=cfg.val_fraction)
     torch.manual_seed(cfg.seed)  # model initialisation
     job = make_job(cfg, data, device)
     optimizers = job.optimizers()
     start_epoch, step = 0, 0
     last = run / checkpoint.CKPT_DIR / checkpoint.LAST
+    if resuming:
+        _check_same_data(run, data)
     if resuming and last.is_file():
         payload = checkpoint.load(last, map_location=device)
-        job.model.load_state_dict(payload["model"])
-        for k, o in optimizers.items():
-            o.load_state_dict(payload["optimizers"][k])
+        try:
+            job.model.load_state_dict(payload["model"])
+            for k, o in optimizers.items():
+                o.load_state_dict(payload["optimizers"][k])
+        except (RuntimeError, KeyError, ValueError) as exc:
+            raise TrainError(f"{last} does not fit this job ({exc}); choose another --out") from exc
         start_epoch, step = int(payload["epoch"]) + 1, int(payload["step"])
+    first_step = step
     run.mkdir(parents=True, exist_ok=True)
     _write_json(run / "config.json", cfg.to_dict())
     _write_json(run / "model.json", {"name": cfg.model,
@@ -117,6 +164,7 @@ def train(cfg: TrainConfig, *, progress: bool = True, data: TrainData | None = N
         "train_episodes": data.episode_ids("train"), "val_episodes": data.episode_ids("val"),
         "samples": {"train": data.count(job.samples_kind, "train"),
                     "val": data.count(job.samples_kind, "val")},
+        **job.provenance(),
     })
     metrics = artifacts.MetricsLog(run / "metrics.parquet")
     t0 = time.perf_counter()
@@ -139,12 +187,26 @@ def train(cfg: TrainConfig, *, progress: bool = True, data: TrainData | None = N
         metrics.flush()
         artifacts.plot_losses(metrics.frame(), run / "losses.png",
                               title=f"{cfg.model} ({run.name})")
+    if start_epoch >= cfg.epochs:  # a finished run asked again: report what it reached
+        final = _last_val(metrics)
     total = wait + compute
     result = Result(run_dir=str(run), model=cfg.model, epochs=cfg.epochs, steps=step,
                     seconds=time.perf_counter() - t0, final=final,
-                    resumed_from_epoch=start_epoch, data_wait_share=wait / total if total else 0.0)
+                    resumed_from_epoch=start_epoch, data_wait_share=wait / total if total else 0.0,
+                    steps_per_s=(step - first_step) / total if total else 0.0)
     _write_json(run / "result.json", result.to_dict())
     return result
+
+
+def _last_val(metrics: artifacts.MetricsLog) -> dict[str, float]:
+    """The held-out figures of the last evaluated epoch."""
+    cols = metrics.frame()
+    epochs = [e for e, sp in zip(cols["epoch"], cols["split"], strict=True) if sp == "val"]
+    if not epochs:
+        return {}
+    last = max(epochs)
+    return {n: v for e, sp, n, v in zip(cols["epoch"], cols["split"], cols["name"],
+                                        cols["value"], strict=True) if sp == "val" and e == last}
 
 
 def _epoch(job: Job, optimizers: dict[str, torch.optim.Optimizer], epoch: int, step: int,
