@@ -1,0 +1,68 @@
+"""``vpa act``: seeded tasks, task files, and executing a reviewed plan file."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from plan_kit import Kit
+
+from vpa.act import sample_task
+from vpa.cli import main
+from vpa.log import EpisodeReader
+from vpa.log.dataset import list_episodes
+
+
+def test_act_on_seeded_tasks_and_a_task_file(kit: Kit, tmp_path: Path,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "runs"
+    assert main(["act", "--domain", "block-wall", "--seed", "0:2", "--model", f",{kit.inverse}",
+                 "--method", "inverse-only", "--max-steps", "4", "--out", str(out),
+                 "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert len(report["results"]) == 2 and len(list_episodes(out)) == 2
+    ids = sorted(EpisodeReader(p).facts.extra["task"]["task_id"] for p in list_episodes(out))
+    assert ids == ["block-wall-seed0", "block-wall-seed1"]
+    task_file = tmp_path / "t.json"
+    task_file.write_text(json.dumps({"tasks": [sample_task("block-wall", 7).to_dict()]}))
+    assert main(["act", "--domain", "block-wall", "--task", str(task_file), "--model",
+                 f"{kit.cigan},{kit.inverse},{kit.classifier}", "--waypoints", "3",
+                 "--samples", "2", "--set", "encode.steps=1", "--out", str(out)]) == 0
+    assert "block-wall-seed7: " in capsys.readouterr().out
+    assert len(list_episodes(out)) == 3
+    assert main(["act", "--domain", "two-block", "--task", str(task_file), "--model",
+                 f",{kit.inverse}", "--out", str(out)]) == 2
+    assert "not two-block tasks" in capsys.readouterr().err
+
+
+def test_act_executes_a_reviewed_plan(kit: Kit, tmp_path: Path,
+                                      capsys: pytest.CaptureFixture[str]) -> None:
+    eps = sorted(kit.dataset.glob("block-wall-labelled-*.mcap"))
+    plan = tmp_path / "p.mcap"
+    assert main(["plan", "--model", str(kit.cigan), "--start", f"{eps[0]}:0",
+                 "--goal", f"{eps[4]}:20", "--out", str(plan), "--waypoints", "4",
+                 "--samples", "2", "--set", "encode.steps=1"]) == 0
+    capsys.readouterr()
+    out = tmp_path / "act"
+    assert main(["act", "--domain", "block-wall", "--plan", str(plan), "--model",
+                 f",{kit.inverse}", "--out", str(out), "--json"]) == 0
+    (r,) = json.loads(capsys.readouterr().out)["results"]
+    ep = EpisodeReader(r["path"])
+    assert ep.facts.extra["plan_file"] == str(plan)
+    assert r["plans"] == 1 and r["steps"] <= 4
+    src, run = EpisodeReader(plan), ep
+    # the execution starts where the plan starts and tracks the reviewed plan's images
+    assert (src.frames()[1][0] == run.frames()[1][0]).all()
+    assert (src.frames("/plan/image")[1] == run.frames("/plan/image")[1]).all()
+    image_plan = tmp_path / "img.mcap"
+    png = tmp_path / "start.png"
+    import cv2
+
+    cv2.imwrite(str(png), src.frames()[1][0][:, :, ::-1])
+    assert main(["plan", "--model", str(kit.cigan), "--start", str(png), "--goal",
+                 str(eps[1]), "--out", str(image_plan), "--set", "encode.steps=1"]) == 0
+    capsys.readouterr()
+    assert main(["act", "--domain", "block-wall", "--plan", str(image_plan), "--model",
+                 f",{kit.inverse}", "--out", str(out)]) == 2
+    assert "no ground-truth state" in capsys.readouterr().err

@@ -1,0 +1,181 @@
+"""The VPA loop and the inverse-only baseline: termination and complete execution episodes."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from plan_kit import Kit
+
+from vpa.act import ActConfig, ExecutionLog, Models, run_task, sample_task
+from vpa.act.control import CHOICE_NAME, InverseController
+from vpa.constants import (
+    TOPIC_ACTION,
+    TOPIC_CONTEXT,
+    TOPIC_EVENT,
+    TOPIC_GOAL_IMAGE,
+    TOPIC_IMAGE,
+    TOPIC_PLAN_IMAGE,
+    TOPIC_PLAN_LATENT,
+    TOPIC_PLAN_SCORE,
+    TOPIC_STATE,
+)
+from vpa.errors import LogWriteError, ModelError, SpecError
+from vpa.log import EpisodeReader
+from vpa.models.registry import make_model
+from vpa.plan.images import to_tensor
+from vpa.sim import make_env
+from vpa.train.data import CHOICE_COLUMN
+
+FAST = {"encode": {"restarts": 2, "steps": 2}}
+
+
+@pytest.fixture(scope="module")
+def models(kit: Kit) -> Models:
+    return Models.load(str(kit.cigan), str(kit.inverse), str(kit.classifier))
+
+
+def check_episode(path: Path, *, max_steps: int, plans: bool) -> EpisodeReader:
+    """Every topic of the convention, and a 'done' event that agrees with the final state."""
+    ep = EpisodeReader(path)
+    assert ep.status == "complete" and ep.facts.stream == "execution"
+    assert ep.facts.source == "act" and ep.facts.domain == "block-wall"
+    assert set(ep.facts.extra) >= {"task", "method", "act_config", "models"}
+    assert ep.facts.extra["models"]["inverse"]["index_hash"]
+    want = {TOPIC_IMAGE, TOPIC_STATE, TOPIC_EVENT, TOPIC_GOAL_IMAGE, TOPIC_CONTEXT}
+    if ep.steps > 1:
+        want.add(TOPIC_ACTION)
+    if plans:
+        want |= {TOPIC_PLAN_IMAGE, TOPIC_PLAN_LATENT, TOPIC_PLAN_SCORE}
+    assert set(ep.topics) == want
+    events = ep.events()
+    done = [e for e in events if e.kind == "done"]
+    assert len(done) == 1 and events[-1].kind == "done"
+    d = done[0].detail
+    _, actions = ep.actions()
+    s_steps, states = ep.states()
+    assert d["steps"] == len(actions) == ep.steps - 1 <= max_steps
+    assert list(s_steps) == list(range(ep.steps))
+    dist = {e.step: e.detail["distance"] for e in events if e.kind == "distance"}
+    assert sorted(dist) == list(range(ep.steps))  # one distance per step
+    with make_env("block-wall") as env:
+        goal = ep.facts.extra["task"]["goal_state"]
+        final = env.distance(states[-1], goal)
+        assert d["final_distance"] == pytest.approx(final) == pytest.approx(dist[ep.steps - 1])
+        assert d["success"] == (final < env.success_threshold_m)
+    assert d["reason"] in ("success", "goal", "budget", "no_plan")
+    if d["reason"] == "success":
+        assert d["success"]
+    return ep
+
+
+def test_vpa_advance_on_the_plan(models: Models, tmp_path: Path) -> None:
+    task = sample_task("block-wall", 11)
+    cfg = ActConfig(waypoints=4, steps_per_waypoint=2, max_steps=50, n_plan_samples=3,
+                    plan_options=FAST)
+    r = run_task(task, models, cfg, tmp_path)
+    ep = check_episode(r.path, max_steps=50, plans=True)
+    assert r.plans == 1 and r.reason in ("success", "goal")
+    assert r.steps <= 4 * 2 and (r.reason == "success" or r.steps == 8)
+    replans = [e for e in ep.events() if e.kind == "replan"]
+    assert len(replans) == 1 and replans[0].step == 0
+    assert replans[0].detail["steps_per_waypoint"] == 2
+    plan_id = replans[0].detail["plan"]
+    lat = ep.plan_latents()
+    assert [i for _, p, i, _ in lat] == list(range(5)) and {p for _, p, _, _ in lat} == {plan_id}
+    assert ep.topics[TOPIC_PLAN_IMAGE] == 5
+    assert {p for _, p, _, _ in ep.plan_scores()} == {0, 1, 2}  # every candidate scored
+    with pytest.raises(LogWriteError, match="exists"):  # the same run again: never overwritten
+        run_task(task, models, cfg, tmp_path)
+    from vpa.replay import ReplayConfig, replay  # the run replays beside its plan
+
+    (summary,) = replay(ReplayConfig(paths=(r.path,), save=tmp_path / "r.rrd")).episodes
+    assert tuple(summary.plans) == (plan_id,) and summary.replans == 1
+    assert summary.distances == ep.steps and not summary.warnings
+
+
+def test_vpa_replan_terminates(models: Models, tmp_path: Path) -> None:
+    task = sample_task("block-wall", 12)
+    cfg = ActConfig(waypoints=3, replan=True, max_steps=50, n_plan_samples=2,
+                    plan_options=FAST)
+    r = run_task(task, models, cfg, tmp_path)
+    ep = check_episode(r.path, max_steps=50, plans=True)
+    ids = [e.detail["plan"] for e in ep.events() if e.kind == "replan"]
+    assert r.plans == len(ids) and (r.reason == "success" or len(ids) == 3)
+    assert ids == sorted(ids) and len(set(ids)) == len(ids)  # unique, increasing
+    # the horizon shrinks: 3, 2, 1 transitions (4, 3, 2 waypoint images)
+    assert ep.topics[TOPIC_PLAN_IMAGE] == sum(range(2, 5)[::-1][: len(ids)])
+
+
+def test_inverse_only_stops_at_the_budget_or_success(models: Models, tmp_path: Path) -> None:
+    r = run_task(sample_task("block-wall", 13), models,
+                 ActConfig(method="inverse-only", max_steps=7), tmp_path)
+    check_episode(r.path, max_steps=7, plans=False)
+    assert r.plans == 0 and (r.steps == 7 or r.success)
+
+
+def test_runs_on_past_success_when_asked(models: Models, tmp_path: Path) -> None:
+    cfg = ActConfig(method="inverse-only", max_steps=6, stop_at_success=False)
+    r = run_task(sample_task("block-wall", 15), models, cfg, tmp_path)
+    check_episode(r.path, max_steps=6, plans=False)
+    assert r.steps == 6 and r.reason == "budget"
+
+
+def test_no_plan_is_logged(models: Models, tmp_path: Path) -> None:
+    # a planning error of any kind (here: no candidate 9 among 2) ends the run as no_plan
+    cfg = ActConfig(max_steps=5, n_plan_samples=2, select="index:9", plan_options=FAST)
+    r = run_task(sample_task("block-wall", 14), models, cfg, tmp_path)
+    ep = check_episode(r.path, max_steps=5, plans=False)
+    assert r.reason == "no_plan" and r.steps == 0 and r.plans == 0
+    err = [e.detail["error"] for e in ep.events() if e.kind == "no_plan"]
+    assert len(err) == 1 and "only 2 candidate plan(s)" in err[0]
+
+
+def test_act_config_is_checked() -> None:
+    with pytest.raises(SpecError, match=r"unknown key\(s\) \['steps'\]"):
+        ActConfig.from_dict({"steps": 3})
+    with pytest.raises(SpecError, match=r"plan_options \['samples'\] are ActConfig fields"):
+        ActConfig(plan_options={"samples": 3})
+    with pytest.raises(SpecError, match=r"unknown key\(s\) \['depth'\]"):
+        ActConfig(plan_options={"astar": {"depth": 3}})
+    with pytest.raises(SpecError, match="method 'rl'"):
+        ActConfig(method="rl")
+    cfg = ActConfig(select="index:3", n_plan_samples=5)
+    assert ActConfig.from_dict(cfg.to_dict()) == cfg and cfg.plan_config.samples == 5
+
+
+def test_vpa_needs_a_cigan(kit: Kit, tmp_path: Path) -> None:
+    inverse_only = Models.load(None, str(kit.inverse))
+    with pytest.raises(ModelError, match="needs a CIGAN run"):
+        run_task(sample_task("block-wall", 1), inverse_only, ActConfig(), tmp_path)
+    with pytest.raises(ModelError, match="must hold a InverseModel"):
+        Models.load(None, str(kit.cigan))
+
+
+def test_two_block_actions_follow_the_env_order() -> None:
+    assert f"action_{CHOICE_NAME}" == CHOICE_COLUMN
+    inv = make_model("inverse", "debug", channels=3, head_dims=(2,), n_choices=2,
+                     action_low=(-0.15, -0.15), action_high=(0.15, 0.15)).eval()
+    with make_env("two-block") as env:
+        env.reset(seed=0)
+        ctl = InverseController(inv, env.action_names)
+        obs = env.observe()
+        a = ctl.act(obs, obs)
+        assert env.action_names == ("block", "dx_m", "dy_m") and a.shape == (3,)
+        assert a[0] in (0.0, 1.0) and np.all(np.abs(a[1:]) <= 0.15)
+        out = inv(to_tensor(obs), to_tensor(obs))
+        np.testing.assert_allclose(a[1:], out.action[0].detach().numpy(), rtol=1e-5)
+        env.step(a)  # the env accepts it
+    wall_inv = make_model("inverse", "debug", channels=3, head_dims=(2,),
+                          action_low=(-0.05, -0.05), action_high=(0.05, 0.05))
+    with pytest.raises(ModelError, match="the environment's action is"):
+        InverseController(wall_inv, ("block", "dx_m", "dy_m"))
+
+
+def test_execution_log_refuses_to_end_without_done(tmp_path: Path) -> None:
+    with pytest.raises(LogWriteError, match="without done"), ExecutionLog(
+            tmp_path, "x", domain="block-wall", env_params={}, action_names=("dx_m", "dy_m"),
+            state_names=("x", "y"), image_shape=(64, 64, 3), method="test") as log:
+        log.observe(0, np.zeros((64, 64, 3), np.uint8), np.zeros(2), distance=1.0)
+    assert not (tmp_path / "x.mcap").exists() and (tmp_path / "x.mcap.partial").exists()

@@ -1,0 +1,131 @@
+"""Every suite end to end with debug-preset models: run, log, report, rebuild, resume."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from evalkit import TEST_ACT
+
+from vpa.cli import main
+from vpa.errors import SpecError
+from vpa.evaluate.report import build_report, write_report
+from vpa.evaluate.run import EvalConfig, evaluate
+from vpa.log.dataset import list_episodes
+
+METHODS = {
+    "two-block": ("vpa", "inverse-only", "batch-rl:positions,real-r,2k"),
+    "block-wall": ("vpa", "vpa:hand", "inverse-only"),
+    "rope-static": ("vpa", "inverse-only"),
+    "rope-moving": ("vpa", "vpa:hand", "inverse-only"),
+}
+
+
+def _config(kit, suite: str, out: Path, methods: tuple[str, ...], **kw) -> EvalConfig:
+    return EvalConfig(suite=suite, methods=methods, out=str(out), cigan=str(kit.cigan),
+                      inverse=str(kit.inverse), classifier=str(kit.classifier),
+                      dataset=str(kit.dataset), tasks=2, act=TEST_ACT, rl_preset="debug",
+                      **kw)
+
+
+@pytest.mark.parametrize("suite", sorted(METHODS))
+def test_suite_end_to_end(suite: str, kits, tmp_path: Path) -> None:
+    kit = kits(suite)
+    out = tmp_path / "run"
+    result = evaluate(_config(kit, suite, out, METHODS[suite], figure=suite == "block-wall"),
+                      progress=False)
+    hand = 2 if suite == "block-wall" else 1  # the rope's CIGAN has no noise: one candidate
+    per_task = sum(hand if m == "vpa:hand" else 1 for m in METHODS[suite])
+    assert result.ran == 2 * per_task and result.skipped == 0
+    files = list_episodes(out / "executions")
+    assert len(files) == 2 * per_task
+    report = result.report
+    table = report.table(suite)
+    assert table.tasks == [f"{suite}-000", f"{suite}-001"]
+    labels = {r.label for r in table.rows}
+    assert labels == set(METHODS[suite])
+    for r in table.rows:
+        assert r.tasks == 2 and 0 <= r.success_rate <= 1 and r.l2_mean >= 0
+        assert r.steps_mean <= TEST_ACT["max_steps"]
+    if suite.startswith("rope"):
+        assert report.row(suite, "vpa").plans_checked == 2
+    if "vpa:hand" in labels:
+        assert set(table.hand_selected) == {f"{suite}-000", f"{suite}-001"}
+    # event-sourced: delete the report, rebuild it from the episodes, same bytes
+    produced = (out / "report.json").read_bytes()
+    for name in ("report.json", "report.md", "report.png"):
+        (out / name).unlink(missing_ok=True)
+    write_report(build_report(out), figure=False)
+    assert (out / "report.json").read_bytes() == produced
+    assert (out / "report.md").read_text() == report.markdown()
+
+
+def test_resume_skips_what_is_logged_and_refuses_another_config(kits, tmp_path: Path) -> None:
+    kit = kits("block-wall")
+    out = tmp_path / "run"
+    first = evaluate(_config(kit, "block-wall", out, ("inverse-only",), report=False),
+                     progress=False)
+    assert (first.ran, first.skipped) == (2, 0)
+    stamps = {p.name: p.stat().st_mtime_ns for p in list_episodes(out / "executions")}
+    # a killed run left a .partial: moved aside, its execution rerun
+    (out / "executions" / "block-wall-001-vpa.mcap.partial").write_bytes(b"\x89MCAP0\r\n")
+    again = evaluate(_config(kit, "block-wall", out, ("inverse-only", "vpa"), report=False),
+                     progress=False)
+    assert (again.ran, again.skipped) == (2, 2)
+    assert (out / "aborted" / "block-wall-001-vpa.mcap.partial").is_file()
+    for p in list_episodes(out / "executions"):
+        if p.name in stamps:
+            assert p.stat().st_mtime_ns == stamps[p.name]  # never rewritten
+    assert json.loads((out / "eval.json").read_text())["methods"] == ["inverse-only", "vpa"]
+    with pytest.raises(SpecError, match="another config"):
+        evaluate(_config(kit, "block-wall", out, ("vpa",), seed=3), progress=False)
+
+
+def test_vpa_eval_command(kits, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    kit = kits("block-wall")
+    out = tmp_path / "run"
+    argv = ["eval", "block-wall", "--methods", "inverse-only", "--model",
+            f"{kit.cigan},{kit.inverse}", "--out", str(out), "--tasks", "1",
+            "--set", "max_steps=2", "--no-figure", "--json"]
+    assert main(argv) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["ran"] == 1 and data["report"]["executions"] == 1
+    assert data["report"]["tables"][0]["rows"][0]["steps_mean"] <= 2
+    assert main(argv) == 0
+    assert json.loads(capsys.readouterr().out)["ran"] == 0
+    assert main(["eval", "block-wall", "--methods", "vpa", "--out", str(out)]) == 2
+    assert "need --cigan RUN, --inverse RUN" in capsys.readouterr().err
+
+
+def test_make_and_check_suite_commands(tmp_path: Path,
+                                       capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "bw.json"
+    assert main(["eval", "--make-suite", "block-wall", "--seed", "4", "--tasks", "3",
+                 "--write", str(path), "--json"]) == 0
+    made = json.loads(capsys.readouterr().out)
+    assert made["tasks"] == 3 and made["problems"] == []
+    assert json.loads(path.read_text())["seed"] == 4
+    assert main(["eval", "--check-suite", str(path)]) == 0
+    assert "every constraint holds" in capsys.readouterr().out
+
+
+def test_models_of_another_domain_are_refused(kits, tmp_path: Path) -> None:
+    from vpa.errors import ModelError
+
+    kit = kits("block-wall")
+    with pytest.raises(ModelError, match="two-block suite needs models of two-block"):
+        evaluate(_config(kit, "two-block", tmp_path / "run", ("inverse-only",)),
+                 progress=False)
+
+
+def test_a_rerun_may_add_a_model_run_but_not_change_one(tmp_path: Path) -> None:
+    from vpa.evaluate.run import _check_resume
+
+    (tmp_path / "eval.json").write_text(json.dumps(
+        EvalConfig("block-wall", ("inverse-only",), str(tmp_path), inverse="inv").to_dict()))
+    _check_resume(tmp_path, EvalConfig("block-wall", ("vpa",), str(tmp_path), cigan="c",
+                                       inverse="inv"))
+    with pytest.raises(SpecError, match="inverse"):
+        _check_resume(tmp_path, EvalConfig("block-wall", ("vpa",), str(tmp_path), cigan="c",
+                                           inverse="other"))

@@ -1,0 +1,57 @@
+"""Method names: parsing, the batch-RL variants, the row label read back from an episode."""
+
+from __future__ import annotations
+
+import pytest
+
+from vpa.act.batch_rl import PAPER_VARIANTS, BatchRLVariant
+from vpa.errors import SpecError
+from vpa.evaluate.methods import outcome_label, parse_methods, split_methods, title
+
+
+def test_split_keeps_batch_rl_parts_together() -> None:
+    text = "vpa,batch-rl:positions,real-r,2k,inverse-only,batch-rl:image,embedded-r,30k"
+    assert split_methods(text) == ["vpa", "batch-rl:positions,real-r,2k", "inverse-only",
+                                   "batch-rl:image,embedded-r,30k"]
+
+
+def test_parse_methods_expands_and_deduplicates() -> None:
+    ms = parse_methods(["vpa,vpa:hand", "batch-rl", "batch-rl:real-r,positions,2000"])
+    names = [m.name for m in ms]
+    assert names[:2] == ["vpa", "vpa:hand"]
+    assert names[2:] == [v.name for v in PAPER_VARIANTS]  # the repeat is dropped
+    assert ms[1].select == "hand" and ms[0].select == "auto"
+    assert [v.title for v in PAPER_VARIANTS][-1] == "Batch RL (image, embedded r, 30k)"
+
+
+@pytest.mark.parametrize("variant", PAPER_VARIANTS)
+def test_variant_names_round_trip(variant: BatchRLVariant) -> None:
+    assert BatchRLVariant.parse(variant.name) == variant
+
+
+@pytest.mark.parametrize(("text", "match"), [
+    ("batch-rl:positions", "names a state"),
+    ("batch-rl:positions,real-r,lots", "unknown method 'lots'"),
+    ("batch-rl:positions,image,real-r", "did not understand"),
+    ("batch-rl:image,real-r,2k,5k", "did not understand"),
+    ("dqn", "unknown method"),
+])
+def test_bad_method_names(text: str, match: str) -> None:
+    with pytest.raises(SpecError, match=match):
+        parse_methods(text)
+
+
+def test_outcome_label() -> None:
+    assert outcome_label("vpa", "auto", "interpolate", "block-wall") == ("vpa", -1)
+    assert outcome_label("vpa", "index:3", "interpolate", "block-wall") == ("vpa:hand", 3)
+    assert outcome_label("vpa", "auto", "astar", "block-wall") == ("vpa+astar", -1)
+    assert outcome_label("vpa", "index:0", "astar", "block-wall") == ("vpa+astar:hand", 0)
+    assert outcome_label("vpa", "auto", "astar", "rope-static") == ("vpa", -1)
+    assert outcome_label("inverse-only", "auto", "astar", "rope-static") == ("inverse-only", -1)
+    assert title("vpa+astar:hand") == "VPA [astar] (hand-selected)"
+    assert title("batch-rl:image,real-r,2k") == "Batch RL (image, real r, 2k)"
+
+
+def test_variant_parse_names_what_it_did_not_understand() -> None:
+    with pytest.raises(SpecError, match=r"did not understand \['lots'\]"):
+        BatchRLVariant.parse("batch-rl:positions,real-r,lots")

@@ -1,0 +1,63 @@
+"""The object-count check (OpenCV connected components) and the autoselect score."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vpa.plan import score
+from vpa.sim import make_env
+
+
+@pytest.mark.parametrize(("domain", "expected"),
+                         [("two-block", 2), ("block-wall", 1), ("rope-static", 1)])
+def test_rendered_frames_hold_the_domains_objects(domain: str, expected: int) -> None:
+    with make_env(domain) as env:
+        env.reset(seed=0)
+        palette, want = score.expected_objects(domain, env.observe())
+        assert want == expected
+        assert score.count_objects(env.observe(), palette) == expected
+        context = env.context()
+        if context is not None:
+            assert score.count_objects(context, palette) == 0
+
+
+def test_an_extra_block_is_counted() -> None:
+    with make_env("block-wall") as env:
+        env.reset(seed=0)
+        env.set_state([-0.6, -0.6])
+        img = env.observe()
+        palette = score.PALETTES["block-wall"]
+        assert score.count_objects(img, palette) == 1
+        img[2:10, 54:62] = (40, 180, 60)  # a second green block in a free corner
+        assert score.count_objects(img, palette) == 2
+        img[30, 30] = (40, 180, 60)  # one pixel is noise, not an object
+        assert score.count_objects(img, palette) == 2
+
+
+def test_unknown_domain_counts_on_the_start_image() -> None:
+    img = np.full((64, 64, 3), 90, np.uint8)
+    img[10:20, 10:20] = 250
+    img[40:50, 40:50] = 250
+    palette, want = score.expected_objects("my-robot", img)
+    assert palette is None and want == 2
+
+
+def test_score_formula_and_object_checks() -> None:
+    c = np.array([0.0, 0.5, 1.0])
+    f = np.array([1.0, 0.0, 1.0])
+    np.testing.assert_allclose(score.transition_scores(c, f), [4.0, 2.25, 7.0])
+    frames = np.zeros((1, 3, 64, 64, 1), np.uint8)
+    frames[0, :, 10:14, 10:40] = 255  # one rope piece in every frame ...
+    frames[0, 1, 50:54, 10:40] = 255  # ... but two in the middle one
+    f = score.object_checks(frames, score.PALETTES["rope-static"], 1)
+    np.testing.assert_array_equal(f, [[0.0, 0.0]])  # both transitions touch the bad frame
+
+
+def test_select_rules() -> None:
+    s = np.array([1.0, 3.0, 2.0])
+    assert score.select(s, "auto") == 1
+    assert score.select(s, "first") == 0
+    assert score.select(s, "index:2") == 2
+    with pytest.raises(ValueError, match="only 3 candidate"):
+        score.select(s, "index:3")

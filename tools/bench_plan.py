@@ -1,0 +1,262 @@
+"""Benchmark planning: time per plan, and batched against unbatched generator calls.
+
+    python tools/bench_plan.py                       # small-preset models, random init
+    python tools/bench_plan.py --cigan RUN --classifier RUN   # trained block-wall models
+    python tools/bench_plan.py --json bench.json
+
+Cases (every time is the minimum over ``--repeats`` runs, after one warm-up run):
+
+- ``encode``: start and goal encoded together (restarts × steps, batched).
+- ``interpolate``: a block-wall plan with N noise samples × K transitions, decoded in one
+  generator call and scored (classifier on every transition, object check on every frame),
+  from given encodings; ``plan_total`` adds the encoding.
+- ``astar/<domain>``: a latent A* plan (block-wall: 3-channel CIGAN with noise; rope: the
+  1-channel CIGAN without noise), lazy classifier pruning, then decoding and scoring. With
+  random-init models the start is 0 and the goal at ``--astar-distance`` along a random
+  direction (the encoded frames of a random model are all alike); with trained runs the start
+  and goal are encoded block-wall frames.
+- ``decode batched / unbatched``: the same N·K pairs through G in one call and one call per
+  pair, interleaved in the same run; likewise the 50 successor pairs of one A* expansion
+  through G and the classifier.
+
+Targets (issue 6, this 2-core CPU): interpolation plan < 0.5 s, A* plan < 5 s, batched ≥ 5×
+faster than unbatched.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import torch
+
+from vpa.errors import PlanError
+from vpa.models.cigan import CIGAN
+from vpa.models.classifier import TransitionClassifier
+from vpa.models.registry import make_model
+from vpa.plan import AStarConfig, EncodeConfig, Encoding, PlanConfig, Planner, PlanResult
+from vpa.plan.astar import search
+from vpa.plan.decode import decode_paths, generate_pairs
+from vpa.sim import make_env
+
+
+def timed(fn: Callable[[], Any], repeats: int) -> tuple[float, Any]:
+    """(min seconds over ``repeats`` runs after a warm-up, the last result)."""
+    out = fn()
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, out
+
+
+def frames(domain: str, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """A start and a goal frame (and the context) of ``domain``."""
+    with make_env(domain) as env:
+        env.reset(seed=seed)
+        rng = np.random.default_rng(seed)
+        a, b = env.sample_state(rng), env.sample_state(rng)
+        env.set_state(b)
+        goal = env.observe()
+        env.set_state(a)
+        return env.observe(), goal, env.context()
+
+
+def models(args: argparse.Namespace) -> dict[str, Any]:
+    """The models to time, by domain: trained runs or random-init small-preset models."""
+    torch.manual_seed(0)
+    if args.cigan:
+        from vpa.train.checkpoint import load_model
+
+        g = load_model(args.cigan)
+        c = load_model(args.classifier) if args.classifier else None
+        if not isinstance(g, CIGAN) or (c is not None and
+                                        not isinstance(c, TransitionClassifier)):
+            raise SystemExit("--cigan/--classifier must be CIGAN and classifier runs")
+        out: dict[str, Any] = {"block-wall": (g, c, "trained")}
+        if args.rope_cigan:
+            rg = load_model(args.rope_cigan)
+            rc = load_model(args.rope_classifier) if args.rope_classifier else None
+            out["rope-static"] = (rg, rc, "trained")
+        return out
+    return {
+        "block-wall": (make_model("cigan", "small", channels=3, z_dim=2).eval(),
+                       make_model("classifier", "small", channels=3).eval(), "random-init"),
+        "rope-static": (make_model("cigan", "small", channels=1, z_dim=0).eval(),
+                        make_model("classifier", "small", channels=1).eval(), "random-init"),
+    }
+
+
+def main() -> None:
+    """Run the benchmark, print a table and JSON."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--cigan", help="trained block-wall CIGAN run (default: random init)")
+    p.add_argument("--classifier", help="trained block-wall classifier run")
+    p.add_argument("--rope-cigan", help="trained rope CIGAN run")
+    p.add_argument("--rope-classifier", help="trained rope classifier run")
+    p.add_argument("--samples", type=int, default=8, help="N noise samples (candidates)")
+    p.add_argument("--waypoints", type=int, default=16, help="K transitions")
+    p.add_argument("--astar-distance", type=float, default=6.0,
+                   help="random-init models: latent distance of the A* goal")
+    p.add_argument("--sweep", type=float, nargs="*", default=[3.0, 4.5, 6.0],
+                   help="random-init models: A* goal distances to sweep (latent units)")
+    p.add_argument("--goal-radius", type=float, default=1.5, help="A* goal radius (paper 1.5)")
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--json", help="also write the results here")
+    args = p.parse_args()
+    torch.set_num_threads(args.threads)
+    dev = torch.device(args.device)
+    by_domain = models(args)
+    rows: list[tuple[str, float, str]] = []
+    res: dict[str, Any] = {"samples": args.samples, "waypoints": args.waypoints,
+                           "threads": args.threads, "device": args.device,
+                           "cpu": platform.processor() or platform.machine(), "cases": {}}
+
+    def add(name: str, seconds: float, note: str = "") -> None:
+        rows.append((name, seconds, note))
+        res["cases"][name] = {"seconds": seconds, "note": note}
+
+    # --- block-wall: encoding, interpolation, batched vs unbatched decoding -------------------
+    g, clf, kind = by_domain["block-wall"]
+    g, clf = g.to(dev).eval(), clf.to(dev).eval() if clf is not None else None
+    res["models"] = {d: v[2] for d, v in by_domain.items()}
+    start, goal, _ = frames("block-wall", 0)
+    cfg = PlanConfig(samples=args.samples, waypoints=args.waypoints, encode=EncodeConfig())
+    planner = Planner(g, cfg, classifier=clf, domain="block-wall")
+    t_enc, encs = timed(lambda: planner.encode(np.stack([start, goal])), args.repeats)
+    add("encode (start+goal)", t_enc,
+        f"{cfg.encode.restarts} restarts x {cfg.encode.steps} steps, batched")
+    t_int, r = timed(lambda: planner.plan(start, goal, start_encoding=encs[0],
+                                          goal_encoding=encs[1]), args.repeats)
+    add("interpolate plan", t_int,
+        f"N={args.samples} x K={args.waypoints} decode + classifier + object check")
+    res["cases"]["interpolate plan"]["stages"] = r.timings
+    t_tot, _ = timed(lambda: planner.plan(start, goal), args.repeats)
+    add("interpolate plan_total", t_tot, "with encoding")
+
+    s_dim, z_dim = g.config.s_dim, g.config.z_dim
+    paths = torch.randn(args.samples, args.waypoints + 1, s_dim, device=dev)
+    zs = torch.randn(args.samples, z_dim, device=dev)
+    pairs = args.samples * args.waypoints
+    t_b = t_u = float("inf")
+    for _ in range(args.repeats):  # interleaved: both see the same machine load
+        tb, _ = timed(lambda: decode_paths(g, paths, zs), 1)
+        tu, _ = timed(lambda: decode_paths(g, paths, zs, batch_size=1), 1)
+        t_b, t_u = min(t_b, tb), min(t_u, tu)
+    add(f"decode {pairs} pairs, batched", t_b, "one generator call")
+    add(f"decode {pairs} pairs, unbatched", t_u, f"{pairs} calls; {t_u / t_b:.1f}x slower")
+    res["decode_speedup"] = t_u / t_b
+
+    if clf is not None:
+        s = torch.zeros(1, s_dim, device=dev).expand(50, -1)
+        s2 = torch.randn(50, s_dim, device=dev)
+        z50 = torch.zeros(50, z_dim, device=dev)
+
+        def expand(bs: int) -> None:
+            o, o2 = generate_pairs(g, s, s2, z50, None, bs)
+            with torch.no_grad():
+                if bs == 0:
+                    clf.prob(o, o2)
+                else:
+                    for i in range(50):
+                        clf.prob(o[i:i + 1], o2[i:i + 1])
+
+        e_b = e_u = float("inf")
+        for _ in range(args.repeats):
+            tb, _ = timed(lambda: expand(0), 1)
+            tu, _ = timed(lambda: expand(1), 1)
+            e_b, e_u = min(e_b, tb), min(e_u, tu)
+        add("A* expansion, 50 pairs batched", e_b, "G + classifier, one call each")
+        add("A* expansion, 50 pairs unbatched", e_u, f"{e_u / e_b:.1f}x slower")
+        res["expansion_speedup"] = e_u / e_b
+
+    # --- A* on block-wall and rope -----------------------------------------------------------
+    for domain, (gm, cm, kind) in by_domain.items():
+        gm = gm.to(dev).eval()
+        cm = cm.to(dev).eval() if cm is not None else None
+        # A random classifier scores everything alike (about 0.5 or below): check every
+        # transition but prune none, so the timing includes the checks.
+        threshold = 0.0 if kind == "random-init" else AStarConfig().prune_threshold
+        a_cfg = PlanConfig(planner="astar", samples=args.samples,
+                           astar=AStarConfig(max_seconds=30.0, max_nodes=5000,
+                                             prune_threshold=threshold,
+                                             goal_radius=args.goal_radius))
+        pl = Planner(gm, a_cfg, classifier=cm, domain=domain)
+        st, gl, _ = frames(domain, 1)
+        if kind == "random-init":
+            s0 = np.zeros(gm.config.s_dim, np.float32)
+            direction = np.random.default_rng(0).normal(size=gm.config.s_dim)
+            s1 = (args.astar_distance * direction / np.linalg.norm(direction)).astype(np.float32)
+            e0, e1 = pl.encode(np.stack([st, gl]))
+            e0.latent, e1.latent = s0, s1
+        else:
+            e0, e1 = pl.encode(np.stack([st, gl]))
+
+        def astar_plan(pl: Planner = pl, st: np.ndarray = st, gl: np.ndarray = gl,
+                       e0: Encoding = e0, e1: Encoding = e1) -> PlanResult:
+            return pl.plan(st, gl, start_encoding=e0, goal_encoding=e1)
+
+        try:
+            t_a, ra = timed(astar_plan, args.repeats)
+            note = (f"{ra.search['expansions']} expansions, {ra.search['hops']} hops, "
+                    f"{ra.search['checked']} pairs checked, {len(ra.candidates)} candidate(s)")
+            add(f"astar plan ({domain})", t_a, note)
+            res["cases"][f"astar plan ({domain})"]["search"] = ra.search
+        except PlanError as exc:  # a failed search is a result here, not a crash
+            add(f"astar plan ({domain})", float("nan"), f"failed: {exc}"[:120])
+
+    # --- A* cost against the goal's distance (random-init block-wall, latent units) ----------
+    if by_domain["block-wall"][2] == "random-init":
+        g, clf, _ = by_domain["block-wall"]
+        direction = torch.as_tensor(np.random.default_rng(0).normal(size=g.config.s_dim),
+                                    dtype=torch.float32)
+        direction /= direction.norm()
+        sweep = []
+        for dist in args.sweep:
+            for prune in ("lazy", "eager"):
+                cfg_s = AStarConfig(prune_threshold=0.0, prune=prune, max_nodes=5000,
+                                    max_seconds=30.0)
+                t0 = time.perf_counter()
+                try:
+                    found = search(g, torch.zeros(g.config.s_dim), dist * direction, cfg_s,
+                                   classifier=clf, generator=torch.Generator().manual_seed(0))
+                    row = {"distance": dist, "prune": prune, **found.stats()}
+                except PlanError as exc:
+                    row = {"distance": dist, "prune": prune, "failed": str(exc)[:80],
+                           "seconds": time.perf_counter() - t0}
+                sweep.append(row)
+        res["astar_sweep"] = sweep
+
+    targets = {"interpolate plan": 0.5, "astar plan (block-wall)": 5.0,
+               "astar plan (rope-static)": 5.0}
+    print(f"models: {res['models']}; threads {args.threads}; device {args.device}")
+    print(f"{'case':40s} {'seconds':>9s}  {'target':>7s}  note")
+    for name, sec, note in rows:
+        tgt = targets.get(name)
+        mark = "" if tgt is None else (f"<{tgt:g} " + ("ok" if sec < tgt else "MISS"))
+        print(f"{name:40s} {sec:9.4f}  {mark:>7s}  {note}")
+    for row in res.get("astar_sweep", []):
+        what = (f"{row['expansions']} expansions, {row['hops']} hops, {row['checked']} checked"
+                if "failed" not in row else row["failed"])
+        print(f"  A* goal at {row['distance']:g} ({row['prune']:5s}): "
+              f"{row['seconds']:7.3f} s  {what}")
+    print(f"batched speed-up: decode {res['decode_speedup']:.1f}x"
+          + (f", A* expansion {res['expansion_speedup']:.1f}x" if "expansion_speedup" in res
+             else "") + " (target >= 5x)")
+    text = json.dumps(res, indent=2, default=float)
+    print(text)
+    if args.json:
+        with open(args.json, "w") as f:
+            f.write(text + "\n")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,315 @@
+"""The VPA loop (paper, section IV) and the inverse-only baseline, each run logged as an episode.
+
+VPA: plan from the current observation to the goal image; track the plan waypoint by
+waypoint with the inverse model, ``steps_per_waypoint`` actions per waypoint, each from the
+newest observation; then either advance on the plan (the paper's choice, ``replan=False``) or
+replan from the new observation (``replan=True``; an interpolated replan keeps the remaining
+horizon, so the plan shrinks by one waypoint per replan and the loop still ends). Stops at
+success (unless ``stop_at_success=False``), when the plan runs out (``goal``: its last
+waypoint, the goal image, was tracked), or at ``max_steps`` (``budget``); ``no_plan`` when
+the first plan cannot be made (a failed replan is logged and the current plan kept).
+
+Inverse-only (Nair et al.): u = M(o_t, o_goal) every step until success (if it stops there)
+or ``max_steps``.
+
+Every run writes one ``execution`` episode into ``out_dir`` (:class:`ExecutionLog`), from which
+every result can be recomputed: facts.domain and facts.env_params (the scene, ``env.params()``)
+and facts.extra = ``{"task", "method", "act_config", "models"}``. Each ``replan`` event's
+detail carries ``steps_per_waypoint``: the replay convention shows waypoint i at step t + i,
+which is where it is tracked only with one step per waypoint (the default).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vpa.act.control import InverseController
+from vpa.act.models import Models
+from vpa.act.record import ExecutionLog
+from vpa.act.task import Task, make_task_env
+from vpa.errors import ModelError, PlanError, SpecError
+from vpa.plan.planner import PLANNERS, PlanConfig, Planner, PlanResult, check_select
+
+METHODS = ("vpa", "inverse-only")
+_ACT_OWNED = ("planner", "waypoints", "samples", "select", "seed")
+
+
+@dataclass(frozen=True)
+class ActConfig:
+    """One execution's settings.
+
+    Attributes:
+        method: ``vpa`` (plan, then track the plan) or ``inverse-only`` (track the goal).
+        planner: ``interpolate`` or ``astar``.
+        steps_per_waypoint: inverse-model steps toward each waypoint.
+        replan: replan from each new observation (True) or advance on the plan (False).
+        max_steps: step budget (actions).
+        n_plan_samples: candidate plans generated per planning call.
+        select: ``auto`` (autoselect score), ``first``, or ``index:K`` (execute candidate K;
+            the evaluator's "hand-selected" is the best K by true outcome).
+        seed: seeds planning (each replan uses seed + 1009·plan count).
+        waypoints: transitions of an interpolated plan.
+        plan_options: further :class:`PlanConfig` fields, e.g. ``{"astar": {"max_nodes":
+            200}, "encode": {"restarts": 4}}`` (not the ones above).
+        stop_at_success: stop as soon as the state is within the success threshold (True), or
+            run on to the end of the plan / the budget, so that the final distance measures
+            how close the method gets (the paper's L2 column).
+    """
+
+    method: str = "vpa"
+    planner: str = "interpolate"
+    steps_per_waypoint: int = 1
+    replan: bool = False
+    max_steps: int = 100
+    n_plan_samples: int = 8
+    select: str = "auto"
+    seed: int = 0
+    waypoints: int = 16
+    plan_options: dict[str, Any] = field(default_factory=dict)
+    stop_at_success: bool = True
+
+    def __post_init__(self) -> None:
+        problems = []
+        if self.method not in METHODS:
+            problems.append(f"method {self.method!r} is not one of {METHODS}")
+        if self.planner not in PLANNERS:
+            problems.append(f"planner {self.planner!r} is not one of {PLANNERS}")
+        for name in ("steps_per_waypoint", "max_steps", "n_plan_samples", "waypoints"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                problems.append(f"{name} must be an int >= 1, got {value!r}")
+        for name in ("replan", "stop_at_success"):
+            if not isinstance(getattr(self, name), bool):
+                problems.append(f"{name} must be true or false, got {getattr(self, name)!r}")
+        sel = check_select(self.select)
+        if sel:
+            problems.append(sel)
+        owned = sorted(set(self.plan_options) & set(_ACT_OWNED))
+        if owned:
+            problems.append(f"plan_options {owned} are ActConfig fields; set them there")
+        if problems:
+            raise SpecError("act config: " + "; ".join(problems))
+        _ = self.plan_config  # validates plan_options (unknown keys, bad values)
+
+    @property
+    def plan_config(self) -> PlanConfig:
+        """The planner's config."""
+        return PlanConfig.from_dict({**self.plan_options, "planner": self.planner,
+                                     "waypoints": self.waypoints,
+                                     "samples": self.n_plan_samples, "select": self.select,
+                                     "seed": self.seed})
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able dict of every field."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> ActConfig:
+        """Build from a dict; unknown keys raise SpecError."""
+        allowed = [f.name for f in dataclasses.fields(cls)]
+        unknown = sorted(set(data) - set(allowed))
+        if unknown:
+            raise SpecError(f"act config: unknown key(s) {unknown}; allowed: {allowed}")
+        return cls(**dict(data))
+
+
+@dataclass
+class ExecutionResult:
+    """What one execution did.
+
+    Attributes:
+        path: the execution episode.
+        success: the final state is within the domain's success threshold of the goal.
+        final_distance: the env's distance from the final state to the goal state.
+        steps: actions taken.
+        plans: plans adopted (0 for inverse-only).
+        seconds: wall time of the run.
+        reason: why it stopped (``success``, ``goal``, ``budget``, ``no_plan``).
+    """
+
+    path: Path
+    success: bool
+    final_distance: float
+    steps: int
+    plans: int
+    seconds: float
+    reason: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able dict."""
+        d = dataclasses.asdict(self)
+        d["path"] = str(self.path)
+        return d
+
+
+def episode_id_for(task: Task, cfg: ActConfig, models: Models) -> str:
+    """``<task_id>-<method>-<8 hex>``: the hash covers the task, the config and the models."""
+    blob = json.dumps({"task": task.to_dict(), "cfg": cfg.to_dict(),
+                       "models": models.provenance}, sort_keys=True, default=str)
+    return f"{task.task_id}-{cfg.method}-{hashlib.sha256(blob.encode()).hexdigest()[:8]}"
+
+
+class _Run:
+    """The state of one execution: the env, the log, the latest observation, the counters."""
+
+    def __init__(self, env: Any, log: ExecutionLog, goal: np.ndarray, max_steps: int,
+                 stop_at_success: bool) -> None:
+        self.env = env
+        self.log = log
+        self.goal = goal
+        self.max_steps = max_steps
+        self.stop_at_success = stop_at_success
+        self.step = 0
+        self.obs = env.observe()
+        self.state = env.get_state()
+        self.distance = env.distance(self.state, goal)
+        self.success = bool(env.is_success(self.state, goal))
+        log.observe(0, self.obs, self.state, distance=self.distance)
+
+    @property
+    def out_of_steps(self) -> bool:
+        return self.step >= self.max_steps
+
+    @property
+    def stop(self) -> bool:
+        """Stop now because the goal is reached (when the run stops at success)."""
+        return self.success and self.stop_at_success
+
+    def take(self, action: np.ndarray) -> None:
+        obs, _, terminated, _, info = self.env.step(action)
+        self.log.action(self.step, info["action"])  # what was applied (clipped to bounds)
+        self.step += 1
+        self.obs, self.state = obs, info["state"]
+        self.distance = float(info["distance"])
+        self.success = bool(terminated)
+        self.log.observe(self.step, obs, self.state, distance=self.distance)
+
+
+def run_task(task: Task, models: Models, cfg: ActConfig, out_dir: str | Path, *,
+             plan: PlanResult | None = None, episode_id: str | None = None,
+             extra: Mapping[str, Any] | None = None) -> ExecutionResult:
+    """Run one task and log it as an execution episode in ``out_dir``.
+
+    Args:
+        task: the scene, start and goal.
+        models: the inverse model, and the CIGAN (and classifier) for ``vpa``.
+        cfg: the method and its settings.
+        out_dir: folder of the execution episode (created).
+        plan: a reviewed plan to execute first (``vpa act --plan``) instead of planning.
+        episode_id: the episode id (default :func:`episode_id_for`).
+        extra: more facts for the episode (e.g. the plan file executed).
+
+    Returns:
+        The outcome; the episode is at ``result.path``.
+
+    Raises:
+        ModelError: ``vpa`` without a CIGAN (and without a given plan), or models that do not
+            fit the domain.
+        SimError: the task's scene or states are invalid.
+        LogWriteError: the episode exists already.
+    """
+    t0 = time.perf_counter()
+    vpa = cfg.method == "vpa"
+    if vpa and (plan is None or cfg.replan):
+        models.require_cigan("method 'vpa'" if plan is None else "replanning")
+    env = make_task_env(task)
+    try:
+        controller = InverseController(models.inverse, env.action_names)
+        if controller.channels != env.image_shape[2]:
+            raise ModelError(f"the models read {controller.channels}-channel images, "
+                             f"{task.domain} renders {env.image_shape[2]}; use its models")
+        goal_state = env.check_state(task.goal_state)
+        env.set_state(goal_state)
+        goal_image = env.observe()
+        env.set_state(task.start_state)
+        context = env.context() if env.has_context else None
+        facts_extra = {"task": task.to_dict(), "act_config": cfg.to_dict(),
+                       "models": models.provenance, **(extra or {})}
+        eid = episode_id or episode_id_for(task, cfg, models)
+        with ExecutionLog(out_dir, eid, domain=task.domain, env_params=env.params(),
+                          action_names=env.action_names, state_names=env.state_names,
+                          image_shape=env.image_shape, method=cfg.method, extra=facts_extra,
+                          seed=cfg.seed) as log:
+            log.start(goal_image=goal_image, context=context,
+                      detail={"task_id": task.task_id, "reset_seed": task.reset_seed})
+            run = _Run(env, log, goal_state, cfg.max_steps, cfg.stop_at_success)
+            if run.stop:
+                reason = "success"
+            elif vpa:
+                reason = _track_plans(run, models, cfg, controller, goal_image, context,
+                                      task.domain, plan)
+            else:
+                reason = _track_goal(run, controller, goal_image)
+            path = log.done(run.step, success=run.success, final_distance=run.distance,
+                            steps=run.step, reason=reason)
+            plans = log.plans
+    finally:
+        env.close()
+    return ExecutionResult(path=path, success=run.success, final_distance=run.distance,
+                           steps=run.step, plans=plans, seconds=time.perf_counter() - t0,
+                           reason=reason)
+
+
+def _track_goal(run: _Run, controller: InverseController, goal_image: np.ndarray) -> str:
+    """Inverse-only: act toward the goal image until success or the budget."""
+    while not run.stop and not run.out_of_steps:
+        run.take(controller.act(run.obs, goal_image))
+    return "success" if run.stop else "budget"
+
+
+def _track_plans(run: _Run, models: Models, cfg: ActConfig, controller: InverseController,
+                 goal_image: np.ndarray, context: np.ndarray | None, domain: str,
+                 given: PlanResult | None) -> str:
+    """VPA: plan, track waypoint by waypoint, advance or replan; returns the stop reason."""
+    planner = None
+    if models.cigan is not None:
+        planner = Planner(models.cigan, cfg.plan_config, classifier=models.classifier,
+                          domain=domain)
+    goal_enc = None if given is None else given.goal
+
+    def make_plan(horizon: int) -> PlanResult | None:
+        nonlocal goal_enc
+        if planner is None:
+            raise ModelError("replanning needs a CIGAN run: pass --model CIGAN_RUN,INVERSE_RUN")
+        try:
+            result = planner.plan(run.obs, goal_image, context=context, goal_encoding=goal_enc,
+                                  waypoints=horizon, seed=cfg.seed + 1009 * run.log.plans)
+        except PlanError as exc:
+            run.log.event(run.step, "no_plan", {"error": str(exc)})
+            return None
+        goal_enc = result.goal
+        run.log.plan(run.step, result, {"steps_per_waypoint": cfg.steps_per_waypoint,
+                                        "seconds": result.timings.get("total", 0.0)})
+        return result
+
+    current = given
+    if current is not None:
+        run.log.plan(run.step, current, {"steps_per_waypoint": cfg.steps_per_waypoint,
+                                         "given": True})
+    else:
+        current = make_plan(cfg.waypoints)
+    if current is None:
+        return "no_plan"
+    targets = list(current.plan.images[1:])  # waypoint 0 is the current observation
+    while targets:
+        target = targets.pop(0)
+        for _ in range(cfg.steps_per_waypoint):
+            if run.out_of_steps:
+                return "budget"
+            run.take(controller.act(run.obs, target))
+            if run.stop:
+                return "success"
+        if cfg.replan and targets:
+            fresh = make_plan(len(targets))
+            if fresh is not None:
+                targets = list(fresh.plan.images[1:])
+    return "goal"

@@ -1,0 +1,150 @@
+"""``vpa eval SUITE --methods M,... --out runs/NAME`` and ``vpa eval --make-suite KIND``.
+
+    vpa eval block-wall --methods vpa,vpa:hand,inverse-only --cigan runs/bw-cigan \\
+        --inverse runs/bw-inverse --classifier runs/bw-clf --out runs/eval-bw
+    vpa eval two-block --methods vpa,batch-rl --cigan ... --inverse ... \\
+        --vae runs/tb-vae --dataset datasets/two-block --out runs/eval-tb
+    vpa eval --make-suite rope-moving --seed 9004 --write suites/rope-moving.json
+    vpa eval --check-suite rope-moving --dataset datasets/rope-moving
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+NAME = "eval"
+HELP = ("run a task suite with each method (vpa, vpa:hand, inverse-only, batch-rl:...), log "
+        "every execution, report the paper's tables; resumable")
+
+
+def _value(text: str) -> object:
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def _pairs(items: list[str], flag: str) -> dict[str, object]:
+    from vpa.errors import SpecError
+
+    out = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise SpecError(f"{flag} {item!r}: expected KEY=VALUE, e.g. {flag} max_steps=80")
+        out[key] = _value(text)
+    return out
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Arguments of ``vpa eval``."""
+    p.add_argument("suite", nargs="?",
+                   help="suite file or kind: two-block | block-wall | rope-static | rope-moving")
+    p.add_argument("--methods", action="append", default=[],
+                   help="comma-separated: vpa, vpa:hand, vpa:first, inverse-only, "
+                        "batch-rl:STATE,REWARD,COUNT (e.g. batch-rl:positions,real-r,2k), "
+                        "batch-rl (the six of Table I)")
+    p.add_argument("--out", help="run folder (an existing run is resumed)")
+    p.add_argument("--model", help="CIGAN[,INVERSE[,CLASSIFIER]] runs, as `vpa act --model`")
+    p.add_argument("--cigan", help="CIGAN run (vpa)")
+    p.add_argument("--inverse", help="inverse-model run (vpa, inverse-only)")
+    p.add_argument("--classifier", help="classifier run (plan autoselection, A* pruning)")
+    p.add_argument("--vae", help="VAE run (batch-rl image variants)")
+    p.add_argument("--dataset", help="labelled dataset (batch-rl); with --check-suite: the "
+                                     "recording the tasks must be unseen by")
+    p.add_argument("--tasks", type=int, default=0, help="the first N tasks (default: all)")
+    p.add_argument("--hand-candidates", type=int, default=0,
+                   help="plans executed per task by vpa:hand (default: n_plan_samples)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="ActConfig field for every task, e.g. --set max_steps=80")
+    p.add_argument("--rl-preset", default="small", help="FQI schedule: debug | small | paper")
+    p.add_argument("--rl-set", action="append", default=[], metavar="KEY=VALUE",
+                   help="FQIConfig field, e.g. --rl-set iterations=20")
+    p.add_argument("--seed", type=int, help="planning and batch-RL seed (default 0; with "
+                                            "--make-suite: the suite's seed)")
+    p.add_argument("--device", default="cpu", help="cpu | cuda")
+    p.add_argument("--threads", type=int, default=0, help="torch CPU threads")
+    p.add_argument("--no-figure", action="store_true", help="skip report.png")
+    p.add_argument("--make-suite", metavar="KIND", help="generate a suite file and exit")
+    p.add_argument("--write", metavar="PATH",
+                   help="with --make-suite: the file (default suites/KIND.json)")
+    p.add_argument("--check-suite", metavar="SUITE",
+                   help="check a suite's constraints (and with --dataset, that it is unseen)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+
+
+def _make_suite(args: argparse.Namespace) -> int:
+    from vpa.evaluate.suites import SUITES_DIR, check_suite, make_suite
+
+    suite = make_suite(args.make_suite, seed=args.seed, tasks=args.tasks or None)
+    problems = check_suite(suite)
+    path = suite.save(args.write or SUITES_DIR / f"{args.make_suite}.json")
+    summary = {"path": str(path), "name": suite.name, "tasks": len(suite.tasks),
+               "seed": suite.seed, "constraints": suite.constraints, "problems": problems}
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(f"wrote {path}: {len(suite.tasks)} {suite.domain} tasks (seed {suite.seed}), "
+              f"constraints {suite.constraints}")
+        for pr in problems:
+            print(f"  problem: {pr}")
+    return 1 if problems else 0
+
+
+def _check_suite(args: argparse.Namespace) -> int:
+    from vpa.evaluate.suites import check_suite, check_unseen, load_suite
+
+    suite = load_suite(args.check_suite)
+    problems = check_suite(suite)
+    if args.dataset:
+        problems += check_unseen(suite, args.dataset)
+    if args.json:
+        print(json.dumps({"suite": suite.name, "tasks": len(suite.tasks),
+                          "problems": problems}, indent=2))
+    else:
+        print(f"{suite.name}: {len(suite.tasks)} tasks, "
+              f"{'every constraint holds' if not problems else f'{len(problems)} problem(s)'}")
+        for pr in problems:
+            print(f"  {pr}")
+    return 1 if problems else 0
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``vpa eval``."""
+    from vpa.errors import SpecError
+
+    if args.make_suite:
+        return _make_suite(args)
+    if args.check_suite:
+        return _check_suite(args)
+    if not args.suite or not args.out or not args.methods:
+        raise SpecError("vpa eval needs SUITE, --methods and --out (or --make-suite KIND); "
+                        "e.g. vpa eval block-wall --methods vpa,inverse-only --model "
+                        "runs/cigan,runs/inverse --out runs/eval-bw")
+    from vpa.act.models import parse_model_arg
+    from vpa.evaluate.run import EvalConfig, evaluate
+
+    cigan, inverse, classifier = parse_model_arg(args.model, args.cigan, args.inverse,
+                                                 args.classifier)
+    cfg = EvalConfig(suite=args.suite, methods=tuple(args.methods), out=args.out,
+                     cigan=cigan or "", inverse=inverse or "", classifier=classifier or "",
+                     vae=args.vae or "", dataset=args.dataset or "", tasks=args.tasks,
+                     hand_candidates=args.hand_candidates, act=_pairs(args.set, "--set"),
+                     rl_preset=args.rl_preset, rl=_pairs(args.rl_set, "--rl-set"),
+                     seed=0 if args.seed is None else args.seed, device=args.device,
+                     threads=args.threads, figure=not args.no_figure)
+    result = evaluate(cfg, progress=None if not args.json else False)
+    if args.json:
+        print(json.dumps({"ran": result.ran, "skipped": result.skipped,
+                          "seconds": round(result.seconds, 3),
+                          "paths": {k: str(v) for k, v in result.paths.items()},
+                          "report": result.report.to_dict()}, indent=1))
+    else:
+        print(result.report.markdown())
+        print(f"ran {result.ran} execution(s), {result.skipped} already logged, in "
+              f"{result.seconds:.1f} s", file=sys.stderr)
+        for kind, path in result.paths.items():
+            print(f"{kind}: {path}", file=sys.stderr)
+    return 0

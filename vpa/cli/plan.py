@@ -1,0 +1,163 @@
+"""``vpa plan --model RUN --start IMG|EPISODE[:STEP] --goal ... --out plan.mcap``.
+
+Imagines a plan and writes it as a plan file (an execution-stream episode, see
+:mod:`vpa.plan.episode`) to review with ``vpa replay plan.mcap`` before anything moves, then
+to execute with ``vpa act --plan plan.mcap``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+NAME = "plan"
+HELP = "imagine a visual plan from a start to a goal image and write it as plan.mcap"
+
+
+def parse_sets(items: list[str]) -> dict[str, Any]:
+    """``KEY=VALUE`` items (dotted keys nest: ``astar.max_nodes=200``) → a dict.
+
+    Raises:
+        SpecError: an item is not KEY=VALUE.
+    """
+    from vpa.errors import SpecError
+
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise SpecError(f"--set {item!r}: expected KEY=VALUE, e.g. --set astar.max_nodes=200")
+        try:
+            value: Any = json.loads(text)
+        except json.JSONDecodeError:
+            value = text
+        node = out
+        *parents, leaf = key.split(".")
+        for part in parents:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise SpecError(f"--set {item!r}: {part} is not a group of settings")
+        node[leaf] = value
+    return out
+
+
+def add_model_arguments(p: argparse.ArgumentParser) -> None:
+    """``--model`` and the per-role flags (shared with ``vpa act``)."""
+    p.add_argument("--model", metavar="CIGAN[,INVERSE[,CLASSIFIER]]",
+                   help="run directories in the order CIGAN,INVERSE,CLASSIFIER (entries may be "
+                        "empty: ',INV' for the inverse model alone)")
+    p.add_argument("--cigan", help="CIGAN run directory (overrides --model's first entry)")
+    p.add_argument("--inverse", help="inverse-model run directory")
+    p.add_argument("--classifier", help="transition-classifier run directory")
+    p.add_argument("--device", default="cpu", help="cpu | cuda (default cpu)")
+    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: default)")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Arguments of ``vpa plan``."""
+    add_model_arguments(p)
+    p.add_argument("--start", required=True, metavar="IMG|EPISODE[:STEP]",
+                   help="start image, or an episode frame (default: its first)")
+    p.add_argument("--goal", required=True, metavar="IMG|EPISODE[:STEP]",
+                   help="goal image, or an episode frame (default: its last)")
+    p.add_argument("--context", metavar="IMG", help="obstacles-only image (C3IGAN) when the "
+                   "start is an image file")
+    p.add_argument("--out", required=True, help="the plan file to write, NAME.mcap")
+    p.add_argument("--domain", default="", help="domain name (default: the start episode's "
+                   "or the CIGAN's training domain)")
+    p.add_argument("--planner", default="interpolate", help="interpolate | astar")
+    p.add_argument("--waypoints", type=int, default=16, help="interpolation: transitions")
+    p.add_argument("--samples", type=int, default=8, help="candidate plans (noise samples)")
+    p.add_argument("--select", default="auto", help="auto | first | index:K")
+    p.add_argument("--seed", type=int, default=0, help="planning seed")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="other plan settings, e.g. --set astar.max_nodes=200 "
+                        "--set encode.restarts=16 (see vpa.plan.planner.PlanConfig)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``vpa plan``."""
+    import torch
+
+    from vpa.act.models import Models, parse_model_arg, run_provenance
+    from vpa.errors import ModelError, PlanError
+    from vpa.plan.episode import write_plan_file
+    from vpa.plan.images import load_image_source
+    from vpa.plan.planner import PlanConfig, Planner
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    cigan_run, inverse_run, classifier_run = parse_model_arg(args.model, args.cigan,
+                                                             args.inverse, args.classifier)
+    if not cigan_run:
+        raise ModelError("vpa plan needs a CIGAN run: --model CIGAN_RUN[,INVERSE,CLASSIFIER]")
+    if inverse_run:
+        models = Models.load(cigan_run, inverse_run, classifier_run, device=args.device)
+        cigan, classifier, prov = models.cigan, models.classifier, models.provenance
+    else:
+        cigan, classifier = _load_planning(cigan_run, classifier_run, args.device)
+        prov = {role: run_provenance(r) for role, r in
+                (("cigan", cigan_run), ("classifier", classifier_run)) if r}
+    if cigan is None:
+        raise ModelError(f"{cigan_run}: no CIGAN loaded")
+    config = PlanConfig.from_dict({**parse_sets(args.set), "planner": args.planner,
+                                   "waypoints": args.waypoints, "samples": args.samples,
+                                   "select": args.select, "seed": args.seed})
+    start = load_image_source(args.start)
+    goal = load_image_source(args.goal, default_last=True)
+    context = start.context
+    if args.context:
+        context = load_image_source(args.context).image
+    domain = args.domain or start.domain or goal.domain or prov["cigan"].get("domain", "")
+    if start.domain and args.domain and start.domain != args.domain:
+        raise PlanError(f"--domain {args.domain} but the start episode is {start.domain}")
+    planner = Planner(cigan, config, classifier=classifier, domain=domain)
+    result = planner.plan(start.image, goal.image, context=context)
+    ctx_used = context if cigan.config.context else None
+    path = write_plan_file(args.out, result, config, start=start, goal=goal, context=ctx_used,
+                           domain=domain, models=prov)
+    summary = _summary(path, result, start, goal, domain)
+    if args.json:
+        print(json.dumps(summary, indent=2, sort_keys=True))
+    else:
+        p = result.plan
+        print(f"plan ({result.planner}, {p.waypoints} transitions, candidate {result.chosen} of "
+              f"{len(result.candidates)}) → {path}")
+        print("scores: " + ", ".join(f"{k}={v:.3g}" for k, v in p.scores.items()))
+        print(f"encoding error (mean |pixel|, 0..1): start {result.start.error:.4f}, goal "
+              f"{result.goal.error:.4f}; {result.timings['total']:.2f} s")
+        print(f"look at it: vpa replay {path} --spawn")
+        if start.state is not None and goal.state is not None:
+            print(f"execute it: vpa act --plan {path} --domain {domain} --model ,INVERSE_RUN "
+                  "--out runs/act")
+    return 0
+
+
+def _load_planning(cigan_run: str, classifier_run: str | None, device: str) -> tuple[Any, Any]:
+    """The CIGAN and classifier alone (no inverse model: planning only)."""
+    from vpa.errors import ModelError
+    from vpa.models.cigan import CIGAN
+    from vpa.models.classifier import TransitionClassifier
+    from vpa.train.checkpoint import load_model
+
+    cigan = load_model(cigan_run, map_location=device)
+    if not isinstance(cigan, CIGAN):
+        raise ModelError(f"{cigan_run}: holds a {type(cigan).__name__}, not a CIGAN")
+    classifier = load_model(classifier_run, map_location=device) if classifier_run else None
+    if classifier is not None and not isinstance(classifier, TransitionClassifier):
+        raise ModelError(f"{classifier_run}: holds a {type(classifier).__name__}, not a "
+                         "TransitionClassifier")
+    return cigan.eval(), classifier.eval() if classifier is not None else None
+
+
+def _summary(path: Any, result: Any, start: Any, goal: Any, domain: str) -> dict[str, Any]:
+    return {"path": str(path), "domain": domain, "planner": result.planner,
+            "chosen": result.chosen, "candidates": len(result.candidates),
+            "waypoints": result.plan.waypoints, "scores": result.plan.scores,
+            "candidate_scores": [c.scores for c in result.candidates],
+            "encode_error": {"start": result.start.error, "goal": result.goal.error},
+            "search": result.search, "timings": result.timings,
+            "start": start.describe(), "goal": goal.describe()}
+

@@ -1,0 +1,324 @@
+"""The planner: encode start and goal, search a latent path, decode candidates, score, select.
+
+    planner = Planner(cigan, PlanConfig(planner="astar"), classifier=clf, domain="rope-static")
+    result = planner.plan(start_image, goal_image, context=ctx)
+    result.plan.images      # (K+1, 64, 64, C) uint8, the imagined observations
+    result.plan.latents     # (K+1, S): row 0 the encoded start, row K the encoded goal
+
+Candidates differ by the noise z held along the path (paper, block-wall: "there is some
+variability in the quality of generated plans due to the random noise"): candidate 0 takes
+the start encoding's z, the others z ~ N(0, I). A model without noise (z_dim = 0, the rope)
+has one candidate. The latent path is the interpolation line, or the A* path found once (its
+pruning sees pairs drawn with the start's z).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+
+from vpa.errors import PlanError, SpecError
+from vpa.models.cigan import CIGAN
+from vpa.models.classifier import TransitionClassifier
+from vpa.plan import score as scoring
+from vpa.plan.astar import AStarConfig, search
+from vpa.plan.decode import decode_paths
+from vpa.plan.encode import EncodeConfig, Encoding, encode
+from vpa.plan.images import check_image, to_tensor, to_uint8
+from vpa.plan.interpolate import interpolate
+
+PLANNERS = ("interpolate", "astar")
+
+
+def check_select(rule: str) -> str | None:
+    """The problem with a selection rule, or None."""
+    if rule in ("auto", "first") or (rule.startswith("index:") and rule[6:].isdigit()):
+        return None
+    return f"select {rule!r} is not 'auto', 'first' or 'index:K' (K a plan index >= 0)"
+
+
+@dataclass(frozen=True)
+class PlanConfig:
+    """Everything that decides a plan.
+
+    Attributes:
+        planner: ``interpolate`` (linear in latent space) or ``astar``.
+        waypoints: K, transitions of an interpolated plan (A* finds its own length).
+        samples: candidate plans (noise samples z) to decode and score.
+        select: which candidate to return: ``auto`` (best autoselect score), ``first`` or
+            ``index:K``.
+        seed: seeds the encoding restarts, the noise samples and the A* successors.
+        alpha: α of the autoselect score (paper: 3).
+        beta: β of the autoselect score (paper: 1).
+        min_object_px: components smaller than this are not objects (object check).
+        batch_size: rows per generator call when decoding (0: every pair in one call; 1: the
+            unbatched reference).
+        encode: how start and goal are encoded.
+        astar: the A* settings.
+    """
+
+    planner: str = "interpolate"
+    waypoints: int = 16
+    samples: int = 8
+    select: str = "auto"
+    seed: int = 0
+    alpha: float = scoring.ALPHA
+    beta: float = scoring.BETA
+    min_object_px: int = scoring.MIN_AREA_PX
+    batch_size: int = 0
+    encode: EncodeConfig = field(default_factory=EncodeConfig)
+    astar: AStarConfig = field(default_factory=AStarConfig)
+
+    def __post_init__(self) -> None:
+        problems = []
+        if self.planner not in PLANNERS:
+            problems.append(f"planner {self.planner!r} is not one of {PLANNERS}")
+        if self.waypoints < 1 or self.samples < 1 or self.min_object_px < 1:
+            problems.append("waypoints, samples and min_object_px must be >= 1; got "
+                            f"{self.waypoints}, {self.samples}, {self.min_object_px}")
+        if self.batch_size < 0:
+            problems.append(f"batch_size must be >= 0, got {self.batch_size}")
+        sel = check_select(self.select)
+        if sel:
+            problems.append(sel)
+        problems += self.encode.problems() + self.astar.problems()
+        if problems:
+            raise SpecError("plan config: " + "; ".join(problems))
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able dict (nested for ``encode`` and ``astar``)."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> PlanConfig:
+        """Build from a (possibly partial) dict; unknown keys raise SpecError."""
+        values = dict(data)
+        nested: dict[str, Any] = {"encode": EncodeConfig, "astar": AStarConfig}
+        for key, sub in nested.items():
+            if key in values and isinstance(values[key], Mapping):
+                values[key] = sub(**_known(sub, values[key], f"plan config {key}"))
+        return cls(**_known(cls, values, "plan config"))
+
+
+def _known(cls: type, data: Mapping[str, Any], what: str) -> dict[str, Any]:
+    allowed = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(data) - set(allowed))
+    if unknown:
+        raise SpecError(f"{what}: unknown key(s) {unknown}; allowed: {allowed}")
+    return dict(data)
+
+
+@dataclass
+class Candidate:
+    """One decoded plan.
+
+    Attributes:
+        latents: (K+1, S) float32 latent path.
+        images: (K+1, H, W, C) uint8 imagined observations; 0 is the start as the model sees it.
+        noise: (Z,) the z it was decoded with.
+        classifier: (K,) c per transition (zeros without a classifier).
+        objects: (K,) f per transition.
+        transitions: (K,) autoselect score per transition.
+        scores: ``score`` (mean autoselect score), ``classifier`` (mean c), ``objects``
+            (share of transitions passing the object check), ``latent_length`` (path length).
+    """
+
+    latents: np.ndarray
+    images: np.ndarray
+    noise: np.ndarray
+    classifier: np.ndarray
+    objects: np.ndarray
+    transitions: np.ndarray
+    scores: dict[str, float]
+
+    @property
+    def waypoints(self) -> int:
+        """Number of transitions K."""
+        return len(self.latents) - 1
+
+
+@dataclass
+class PlanResult:
+    """The candidates of one planning call and the one selected.
+
+    Attributes:
+        candidates: every decoded plan, in sample order.
+        chosen: index of the selected candidate.
+        start: the start's encoding.
+        goal: the goal's encoding.
+        planner: ``interpolate`` or ``astar``.
+        search: A* counters (empty for interpolation).
+        timings: seconds per stage (``encode``, ``search``, ``decode``, ``score``, ``total``).
+    """
+
+    candidates: list[Candidate]
+    chosen: int
+    start: Encoding
+    goal: Encoding
+    planner: str
+    search: dict[str, float | int] = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def plan(self) -> Candidate:
+        """The selected candidate."""
+        return self.candidates[self.chosen]
+
+
+class Planner:
+    """Makes plans with one CIGAN (and optionally a transition classifier).
+
+    Args:
+        cigan: the generative model; put in eval mode (BatchNorm running statistics).
+        config: the plan settings.
+        classifier: the transition classifier (A* pruning and the score's c), or None.
+        domain: the domain name (its palette for the object check).
+
+    Raises:
+        PlanError: the classifier's image channels differ from the CIGAN's.
+    """
+
+    def __init__(self, cigan: CIGAN, config: PlanConfig | None = None, *,
+                 classifier: TransitionClassifier | None = None, domain: str = "") -> None:
+        self.cigan = cigan.eval()
+        self.classifier = classifier.eval() if classifier is not None else None
+        self.config = config or PlanConfig()
+        self.domain = domain
+        self.device = next(cigan.parameters()).device
+        if classifier is not None and classifier.config.channels != cigan.config.channels:
+            raise PlanError(f"the classifier reads {classifier.config.channels}-channel images, "
+                            f"the CIGAN makes {cigan.config.channels}; use models of one domain")
+
+    @property
+    def channels(self) -> int:
+        """Image channels of the model."""
+        return self.cigan.config.channels
+
+    def _generator(self, seed: int) -> torch.Generator:
+        return torch.Generator(device=self.device).manual_seed(int(seed))
+
+    def encode(self, images: np.ndarray, context: np.ndarray | None = None,
+               seed: int | None = None) -> list[Encoding]:
+        """Encode uint8 (B, 64, 64, C) images (see :func:`vpa.plan.encode.encode`)."""
+        ctx = self._context(context)
+        gen = self._generator(self.config.seed if seed is None else seed)
+        return encode(self.cigan, np.asarray(images), context=ctx, config=self.config.encode,
+                      generator=gen)
+
+    def _context(self, context: np.ndarray | None) -> np.ndarray | None:
+        if not self.cigan.config.context:
+            return None  # a plain CIGAN ignores the scene's context image
+        if context is None:
+            raise PlanError("this CIGAN is context-conditional (C3IGAN): give the context "
+                            "image (the obstacles alone), e.g. --context or an EPISODE start")
+        return check_image(context, self.channels, "context")
+
+    def plan(self, start: np.ndarray, goal: np.ndarray, *, context: np.ndarray | None = None,
+             start_encoding: Encoding | None = None, goal_encoding: Encoding | None = None,
+             waypoints: int | None = None, seed: int | None = None) -> PlanResult:
+        """Plan from ``start`` to ``goal`` (uint8 64×64 images).
+
+        Args:
+            start: the current observation.
+            goal: the goal observation.
+            context: the obstacles alone (required by a C3IGAN, ignored otherwise).
+            start_encoding: reuse this encoding of ``start`` instead of encoding it.
+            goal_encoding: reuse this encoding of ``goal`` (replanning keeps the goal's).
+            waypoints: K for interpolation (default ``config.waypoints``).
+            seed: overrides ``config.seed`` (replans use a fresh seed each).
+
+        Returns:
+            The candidates and the selected plan.
+
+        Raises:
+            PlanError: bad images, a missing context, or A* found no plan.
+        """
+        start = check_image(start, self.channels, "start image")
+        goal = check_image(goal, self.channels, "goal image")
+        ctx_img = self._context(context)
+        return self._plan(start, goal, ctx_img, start_encoding, goal_encoding, waypoints,
+                          self.config.seed if seed is None else seed)
+
+    def _plan(self, start: np.ndarray, goal: np.ndarray, ctx_img: np.ndarray | None,
+              start_encoding: Encoding | None, goal_encoding: Encoding | None,
+              waypoints: int | None, seed: int) -> PlanResult:
+        cfg = self.config
+        t0 = time.perf_counter()
+        ctx = None if ctx_img is None else to_tensor(ctx_img, self.device)  # (1, C, 64, 64)
+        gen = self._generator(seed)
+        todo = [img for img, enc in ((start, start_encoding), (goal, goal_encoding))
+                if enc is None]
+        found = encode(self.cigan, np.stack(todo), context=ctx_img, config=cfg.encode,
+                       generator=gen) if todo else []
+        s_enc = start_encoding if start_encoding is not None else found.pop(0)
+        g_enc = goal_encoding if goal_encoding is not None else found.pop(0)
+        t_enc = time.perf_counter()
+
+        s0 = torch.as_tensor(s_enc.latent, device=self.device)
+        s1 = torch.as_tensor(g_enc.latent, device=self.device)
+        z0 = torch.as_tensor(s_enc.noise, device=self.device)
+        stats: dict[str, float | int] = {}
+        if cfg.planner == "astar":
+            found_path = search(self.cigan, s0, s1, cfg.astar, classifier=self.classifier,
+                                context=ctx, noise=z0, generator=gen)
+            path = torch.as_tensor(found_path.latents, device=self.device)
+            stats = found_path.stats()
+        else:
+            path = interpolate(s0, s1, cfg.waypoints if waypoints is None else waypoints)
+        t_search = time.perf_counter()
+
+        z_dim = self.cigan.config.z_dim
+        n = cfg.samples if z_dim > 0 else 1
+        z = torch.randn(n, z_dim, generator=gen, device=self.device)  # (N, Z)
+        z[0] = z0
+        paths = path[None].expand(n, -1, -1).contiguous()  # (N, K+1, S)
+        frames = decode_paths(self.cigan, paths, z, ctx, batch_size=cfg.batch_size)
+        t_dec = time.perf_counter()
+
+        candidates = self._score(paths, frames, z, start)
+        t_score = time.perf_counter()
+        try:
+            chosen = scoring.select(np.array([c.scores["score"] for c in candidates]),
+                                    cfg.select)
+        except ValueError as exc:
+            raise PlanError(str(exc)) from exc
+        return PlanResult(candidates=candidates, chosen=chosen, start=s_enc, goal=g_enc,
+                          planner=cfg.planner, search=stats,
+                          timings={"encode": t_enc - t0, "search": t_search - t_enc,
+                                   "decode": t_dec - t_search, "score": t_score - t_dec,
+                                   "total": t_score - t0})
+
+    def _score(self, paths: torch.Tensor, frames: torch.Tensor, z: torch.Tensor,
+               start: np.ndarray) -> list[Candidate]:
+        """Autoselect scores of decoded plans: frames (N, K+1, C, 64, 64) in [-1, 1]."""
+        cfg = self.config
+        n, k1 = frames.shape[:2]
+        k = k1 - 1
+        if self.classifier is not None:
+            with torch.no_grad():
+                a = frames[:, :-1].reshape(n * k, *frames.shape[2:])  # (N·K, C, 64, 64)
+                b = frames[:, 1:].reshape(n * k, *frames.shape[2:])
+                c = self.classifier.prob(a, b).view(n, k).cpu().numpy().astype(np.float64)
+        else:
+            c = np.zeros((n, k))
+        images = to_uint8(frames.reshape(n * k1, *frames.shape[2:]))
+        images = images.reshape(n, k1, *images.shape[1:])  # (N, K+1, 64, 64, C)
+        palette, expected = scoring.expected_objects(self.domain, start, cfg.min_object_px)
+        f = scoring.object_checks(images, palette, expected, cfg.min_object_px)  # (N, K)
+        per = scoring.transition_scores(c, f, cfg.alpha, cfg.beta)  # (N, K)
+        lat = paths.cpu().numpy().astype(np.float32)
+        length = float(np.linalg.norm(np.diff(lat[0], axis=0), axis=1).sum())
+        out = []
+        for i in range(n):
+            out.append(Candidate(
+                latents=lat[i], images=images[i], noise=z[i].cpu().numpy().astype(np.float32),
+                classifier=c[i], objects=f[i], transitions=per[i],
+                scores={"score": float(per[i].mean()), "classifier": float(c[i].mean()),
+                        "objects": float(f[i].mean()), "latent_length": length}))
+        return out

@@ -1,0 +1,160 @@
+"""Plan scoring and autoselection (paper, appendix "Plan Autoselection in Block-Wall Domain").
+
+Each transition (o, o') of a generated plan scores
+
+    s(o, o') = (β + c(o, o'))² + α · f(o, o'),   α = 3, β = 1,
+
+where c is the transition classifier's probability that the pair is a feasible one-step move
+and f is an object-count check: 1 when both frames hold exactly the expected number of
+objects, else 0. The paper's detector is a Mask-RCNN; in our rendered domains OpenCV
+connected components are enough: each pixel takes the nearest colour of the domain's palette
+(objects, table, obstacles), and the components of each object colour larger than
+``min_area_px`` are counted. Expected counts come from the domain (two-block 2 blocks,
+block-wall 1 block, rope 1 connected piece); for a domain we do not know, the foreground is
+whatever differs from the image's median border colour, and the expected count is the count on
+the (real) start image.
+
+A plan's score is the mean over its transitions, so plans of different lengths compare; the
+best-scoring candidate is selected. Without a classifier c = 0 for every pair: the score is
+then 1 + 3f, the object check alone.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import torch
+
+from vpa.sim import block_wall, blocks, rope, two_block
+
+ALPHA = 3.0
+BETA = 1.0
+MIN_AREA_PX = 6
+_FOREGROUND_DIFF = 60  # grey levels from the border colour: foreground, for unknown domains
+
+
+@dataclass(frozen=True)
+class Palette:
+    """The colours of a domain's images and how many objects a frame should hold.
+
+    Attributes:
+        objects: colour (RGB, or one grey level for 1-channel images) of each object kind.
+        others: colours that are not objects (table, walls, obstacles).
+        expected: objects a valid frame holds.
+    """
+
+    objects: tuple[tuple[int, ...], ...]
+    others: tuple[tuple[int, ...], ...]
+    expected: int
+
+
+_ROPE = Palette(objects=((rope.ROPE_LEVEL,),),
+                others=((rope.BACKGROUND_LEVEL,), (rope.OBSTACLE_LEVEL,)), expected=1)
+PALETTES: dict[str, Palette] = {
+    "two-block": Palette(objects=two_block.BLOCK_RGBS, others=(blocks.TABLE_RGB,), expected=2),
+    "block-wall": Palette(objects=(block_wall.BLOCK_RGB,),
+                          others=(blocks.TABLE_RGB, block_wall.WALL_RGB), expected=1),
+    "rope-static": _ROPE,
+    "rope-moving": _ROPE,
+}
+
+
+def _components(mask: np.ndarray, min_area_px: int) -> int:
+    n, _, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    return int(np.sum(stats[1:n, cv2.CC_STAT_AREA] >= min_area_px))  # label 0: background
+
+
+def _labels(images: np.ndarray, palette: Palette) -> np.ndarray:
+    """Nearest palette colour of every pixel: uint8 (F, H, W, C) → (F, H, W) indices."""
+    colours = np.asarray(palette.objects + palette.others, dtype=np.int32)  # (P, C)
+    if colours.shape[1] != images.shape[-1]:
+        raise ValueError(f"palette has {colours.shape[1]}-channel colours, the images "
+                         f"{images.shape[-1]} channels")
+    c = torch.from_numpy(colours).float()  # (P, C)
+    pix = torch.from_numpy(np.ascontiguousarray(images)).float()  # (F, H, W, C)
+    # argmin_k |p - c_k|^2 = argmin_k (|c_k|^2 - 2 p·c_k), for all frames at once (torch:
+    # numpy's matmul with a 3-wide inner dimension is ~5x slower here)
+    dist = (c * c).sum(dim=1) - 2.0 * (pix @ c.T)  # (F, H, W, P)
+    return dist.argmin(dim=-1).numpy()  # (F, H, W)
+
+
+def _count(label: np.ndarray, n_objects: int, min_area_px: int) -> int:
+    return sum(_components(label == k, min_area_px) for k in range(n_objects))
+
+
+def count_objects(image: np.ndarray, palette: Palette | None = None,
+                  min_area_px: int = MIN_AREA_PX) -> int:
+    """Objects in one uint8 (H, W, C) frame: connected components per object colour.
+
+    Args:
+        image: the frame.
+        palette: the domain's colours; None: foreground = far from the median border colour.
+        min_area_px: smaller components are noise.
+
+    Returns:
+        The number of components of at least ``min_area_px`` pixels (8-connectivity).
+    """
+    img = np.asarray(image)
+    if img.ndim == 2:
+        img = img[:, :, None]
+    if palette is None:
+        pix = img.astype(np.int32)
+        border = np.concatenate([pix[0], pix[-1], pix[:, 0], pix[:, -1]])  # (4W, C)
+        ref = np.median(border, axis=0)
+        mask = np.abs(pix - ref).max(axis=2) > _FOREGROUND_DIFF
+        return _components(mask, min_area_px)
+    return _count(_labels(img[None], palette)[0], len(palette.objects), min_area_px)
+
+
+def expected_objects(domain: str, start_image: np.ndarray,
+                     min_area_px: int = MIN_AREA_PX) -> tuple[Palette | None, int]:
+    """The palette of ``domain`` and the object count a frame should hold.
+
+    Known domains give both; for any other domain the palette is None and the count is the
+    one found on the (real) start image.
+    """
+    palette = PALETTES.get(domain)
+    if palette is not None:
+        return palette, palette.expected
+    return None, count_objects(start_image, None, min_area_px)
+
+
+def object_checks(frames: np.ndarray, palette: Palette | None, expected: int,
+                  min_area_px: int = MIN_AREA_PX) -> np.ndarray:
+    """f for each transition of each plan: uint8 (N, K+1, H, W, C) → (N, K) in {0, 1}."""
+    n, k1 = frames.shape[:2]
+    flat = frames.reshape(n * k1, *frames.shape[2:])  # (F, H, W, C)
+    if palette is None:
+        counts = [count_objects(f, None, min_area_px) for f in flat]
+    else:
+        labels = _labels(flat, palette)  # (F, H, W), all frames at once
+        counts = [_count(lab, len(palette.objects), min_area_px) for lab in labels]
+    ok = (np.asarray(counts) == expected).astype(np.float64).reshape(n, k1)  # (N, K+1)
+    return ok[:, :-1] * ok[:, 1:]  # both frames of the pair
+
+
+def transition_scores(c: np.ndarray, f: np.ndarray, alpha: float = ALPHA,
+                      beta: float = BETA) -> np.ndarray:
+    """(β + c)² + α·f, elementwise."""
+    return (beta + np.asarray(c, dtype=np.float64)) ** 2 + alpha * np.asarray(f, np.float64)
+
+
+def select(scores: np.ndarray, rule: str) -> int:
+    """Index of the candidate to execute: ``auto`` (best score), ``first``, ``index:K``.
+
+    Raises:
+        ValueError: an unknown rule, or K out of range.
+    """
+    if rule == "auto":
+        return int(np.argmax(scores))
+    if rule == "first":
+        return 0
+    if rule.startswith("index:") and rule[6:].isdigit():
+        k = int(rule[6:])
+        if k >= len(scores):
+            raise ValueError(f"select {rule!r}: only {len(scores)} candidate plan(s), "
+                             f"indices 0..{len(scores) - 1}")
+        return k
+    raise ValueError(f"select {rule!r} is not 'auto', 'first' or 'index:K'")
