@@ -1,0 +1,123 @@
+"""The main job, ``vpa demo``: block-wall from recording to a results table, end to end.
+
+    record (both streams) → build the index → train small CIGAN, inverse model, classifier
+    → evaluate VPA vs the inverse-only baseline on the block-wall suite → report → .rrd
+
+Every stage is a projection of what the stage before wrote, and each is reused when it is
+already there (recorded episodes are counted by spec hash, a finished training run is not
+retrained, executions already logged are skipped), so a second run takes seconds.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+DEMO_RUNS = Path("runs") / "demo-block-wall"
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """What ``vpa demo`` does.
+
+    Attributes:
+        dataset: the dataset folder (recorded into; reused).
+        runs: the folder of the trained models, the evaluation and the replay.
+        labelled: random-poke episodes (20 steps each) — the inverse model's data.
+        observation: human episodes (20 steps each) — observation-only data for the CIGAN.
+        epochs_cigan / epochs_inverse / epochs_classifier: training epochs (``small`` preset
+            models; the schedule is cut short so the whole demo stays within minutes).
+        tasks: block-wall suite tasks evaluated (the suite has 20).
+        replay_tasks: executions of this many tasks go into the ``.rrd``.
+        threads: torch CPU threads (0: torch's default).
+        seed: seeds training and planning.
+        preset: model preset (``small``; ``debug`` for tests).
+    """
+
+    dataset: str = "datasets/demo-block-wall"
+    runs: str = str(DEMO_RUNS)
+    labelled: int = 100
+    observation: int = 200
+    epochs_cigan: int = 8
+    epochs_inverse: int = 12
+    epochs_classifier: int = 1
+    cigan_steps_per_epoch: int = 150
+    tasks: int = 20
+    replay_tasks: int = 3
+    threads: int = 0
+    seed: int = 0
+    preset: str = "small"
+
+
+def _say(msg: str) -> None:
+    print(f"[demo] {msg}", file=sys.stderr, flush=True)
+
+
+def _train(model: str, cfg: DemoConfig, epochs: int, **extra: Any) -> Path:
+    """Train (or reuse) one model; returns its run directory."""
+    from vpa.train import resolve, train
+
+    out = Path(cfg.runs) / model
+    done = out / "result.json"
+    if done.is_file() and json.loads(done.read_text()).get("epochs") == epochs:
+        _say(f"{model}: reusing {out}")
+        return out
+    _say(f"training {model} ({epochs} epochs, {cfg.preset} preset) → {out}")
+    result = train(resolve(model, cfg.dataset, str(out), cfg.preset, epochs=epochs, seed=cfg.seed,
+                           threads=cfg.threads or None, **extra))
+    figures = ", ".join(f"{k}={v:.3g}" for k, v in result.final.items())
+    _say(f"{model}: {result.steps} steps in {result.seconds:.0f} s; held-out {figures}")
+    return out
+
+
+def run_demo(cfg: DemoConfig) -> dict[str, Any]:
+    """Run the demo; returns its summary (the report's tables and where everything is).
+
+    Raises:
+        VpaError: any stage failed (its own one-line error).
+    """
+    from vpa.evaluate.run import EvalConfig, evaluate
+    from vpa.record.demo import demo_dataset
+    from vpa.replay import ReplayConfig, replay
+
+    t0 = time.perf_counter()
+    runs = Path(cfg.runs)
+    runs.mkdir(parents=True, exist_ok=True)
+    _say(f"recording {cfg.labelled} labelled + {cfg.observation} observation block-wall "
+         f"episodes into {cfg.dataset} (reused when present)")
+    data = demo_dataset(cfg.dataset, labelled=cfg.labelled, observation=cfg.observation,
+                        steps=20, workers=2)
+    _say(f"dataset: {data.transitions} transitions")
+    # The settings of the block-wall CIGAN that drew recognisable pairs on this CPU (issue 5
+    # note): batch 32, instance noise annealed over 4 epochs, information weight raised
+    # every epoch.
+    cigan = _train("cigan", cfg, cfg.epochs_cigan, batch_size=32,
+                   max_steps_per_epoch=cfg.cigan_steps_per_epoch,
+                   model_overrides={"instance_noise_anneal_epochs": 4, "info_weight_every": 1})
+    inverse = _train("inverse", cfg, cfg.epochs_inverse)
+    classifier = _train("classifier", cfg, cfg.epochs_classifier, cigan_model=str(cigan),
+                        max_steps_per_epoch=150)
+    _say(f"evaluating vpa and inverse-only on {cfg.tasks} block-wall tasks")
+    result = evaluate(EvalConfig(suite="block-wall", methods=("vpa", "inverse-only"),
+                                 out=str(runs / "eval"), cigan=str(cigan), inverse=str(inverse),
+                                 classifier=str(classifier), tasks=cfg.tasks, seed=cfg.seed,
+                                 threads=cfg.threads))
+    from vpa.evaluate.report import executions_folder
+    from vpa.log.dataset import list_episodes
+
+    wanted = tuple(f"block-wall-{i:03d}-" for i in range(cfg.replay_tasks))
+    picked = [p for p in list_episodes(executions_folder(runs / "eval"))
+              if p.name.startswith(wanted)]
+    rrd = runs / "executions.rrd"
+    if picked:
+        replay(ReplayConfig(paths=tuple(picked), save=rrd, name="vpa demo: block-wall"))
+    summary = {"dataset": data.to_dict(), "models": {"cigan": str(cigan), "inverse": str(inverse),
+                                                     "classifier": str(classifier)},
+               "report": {k: str(v) for k, v in result.paths.items()},
+               "markdown": result.report.markdown(), "rrd": str(rrd) if picked else "",
+               "seconds": round(time.perf_counter() - t0, 1), "config": asdict(cfg)}
+    return summary
