@@ -54,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"\nvpa demo finished in {out['seconds']:.0f} s")
     print(f"  dataset   {out['dataset']['folder']}   (vpa info {out['dataset']['folder']})")
     for name, path in out["models"].items():
-        print(f"  {name:<10}{path}   (losses.png, samples/)")
+        print(f"  {name:<11}{path}   (losses.png, samples/)")
     for path in out["report"].values():
         print(f"  report    {path}")
     if out["rrd"]:
