@@ -13,44 +13,14 @@ write into them; a test that needs a dataset of its own copies one or writes one
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
 import pytest
 import torch
+from train_kit import debug_config, record_into, synthetic  # noqa: F401
 
-from vpa.data.index import build_index
-from vpa.record.recorder import record
-from vpa.record.spec import load_spec
-from vpa.train import TrainConfig, resolve
-
-RECORDERS = Path(__file__).resolve().parents[2] / "recorders"
-
-
-def record_into(folder: Path, spec_name: str, *, episodes: int, steps: int,
-                **env_params: Any) -> None:
-    """Record ``episodes`` episodes of ``steps`` transitions with ``recorders/<spec_name>``."""
-    spec = load_spec(RECORDERS / f"{spec_name}.toml").with_overrides(episodes=episodes)
-    spec = dataclasses.replace(spec, steps_per_episode=steps,
-                               env_params={**spec.env_params, **env_params})
-    record(spec, folder, workers=1, progress=False)
-
-
-def debug_config(model: str, dataset: Path, out: Path, **overrides: Any) -> TrainConfig:
-    """The ``debug`` preset job of ``model`` on ``dataset`` (one thread, seconds to run)."""
-    return resolve(model, str(dataset), str(out), "debug", **{"threads": 1, **overrides})
-
-
-def synthetic(factory: Any, folder: Path, streams: dict[str, int], *, steps: int = 6,
-              domain: str = "block-wall") -> Path:
-    """A dataset of ``make_episode`` episodes (64 x 64 x 3): stream -> episode count."""
-    folder.mkdir(parents=True, exist_ok=True)
-    for stream, count in streams.items():
-        for seed in range(count):
-            factory(folder, stream=stream, steps=steps, domain=domain, size=64, seed=seed)
-    return folder
+from vpa.data.build import build_index
 
 
 @pytest.fixture(autouse=True)

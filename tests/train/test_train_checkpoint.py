@@ -8,7 +8,7 @@ from typing import Any
 
 import pytest
 import torch
-from conftest import debug_config
+from train_kit import debug_config
 
 from vpa.errors import ModelError
 from vpa.models.common import NEXT_OBS, OBS

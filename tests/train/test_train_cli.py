@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import debug_config, synthetic
+from train_kit import debug_config, synthetic
 
 from vpa.cli import main
 from vpa.data.index import file_sha256

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
-from conftest import debug_config
+from train_kit import debug_config
 
 from vpa.train.checkpoint import save
 from vpa.train.data import load_train_data

@@ -310,7 +310,8 @@ def load_labelled(dataset: str | Path, variant: BatchRLVariant, *, vae: str | Pa
         DatasetError: no index can be built, or no labelled transitions.
         ModelError: a VAE is needed and missing, or the checkpoint is not a VAE.
     """
-    from vpa.data.index import DatasetIndex, build_index
+    from vpa.data.build import build_index
+    from vpa.data.index import DatasetIndex
     from vpa.errors import DatasetError
     from vpa.sim import ENV_NAMES, make_env
 

@@ -36,6 +36,7 @@ from vpa.act.control import InverseController
 from vpa.act.models import Models
 from vpa.act.record import ExecutionLog
 from vpa.act.task import Task, make_task_env
+from vpa.config import known_fields
 from vpa.errors import ModelError, PlanError, SpecError
 from vpa.plan.planner import PLANNERS, PlanConfig, Planner, PlanResult, check_select
 
@@ -115,11 +116,7 @@ class ActConfig:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> ActConfig:
         """Build from a dict; unknown keys raise SpecError."""
-        allowed = [f.name for f in dataclasses.fields(cls)]
-        unknown = sorted(set(data) - set(allowed))
-        if unknown:
-            raise SpecError(f"act config: unknown key(s) {unknown}; allowed: {allowed}")
-        return cls(**dict(data))
+        return cls(**known_fields(cls, data, "act config"))
 
 
 @dataclass

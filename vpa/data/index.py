@@ -264,15 +264,3 @@ class DatasetIndex:
         off = int(self.column("frame_offset", "episodes")[episode])
         n = int(self.column("length", "episodes")[episode])
         return np.arange(off, off + n, dtype=np.int64)
-
-
-
-
-def __getattr__(name: str) -> Any:
-    """``build_index``, ``BuildConfig``, ``BuildReport`` live in :mod:`vpa.data.build` (the
-    write side); importing them from here keeps working."""
-    if name in ("build_index", "BuildConfig", "BuildReport"):
-        from vpa.data import build
-
-        return getattr(build, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

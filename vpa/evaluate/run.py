@@ -38,6 +38,7 @@ from typing import Any
 
 from vpa.act.batch_rl import method_slug
 from vpa.act.task import Task
+from vpa.config import known_fields
 from vpa.errors import ModelError, SpecError
 from vpa.evaluate.executions import read_outcome
 from vpa.evaluate.methods import DEFAULT_PLANNER, INVERSE_ONLY, VPA, Method, parse_methods
@@ -146,11 +147,7 @@ class EvalConfig:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> EvalConfig:
         """Build from :meth:`to_dict` output; unknown keys raise SpecError."""
-        allowed = [f.name for f in dataclasses.fields(cls)]
-        unknown = sorted(set(data) - set(allowed))
-        if unknown:
-            raise SpecError(f"eval config: unknown key(s) {unknown}; allowed: {allowed}")
-        values = dict(data)
+        values = known_fields(cls, data, "eval config")
         values["methods"] = tuple(values.get("methods", ()))
         return cls(**values)
 

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from vpa.config import known_fields
 from vpa.errors import PlanError, SpecError
 from vpa.models.cigan import CIGAN
 from vpa.models.classifier import TransitionClassifier
@@ -106,12 +107,7 @@ class PlanConfig:
         return cls(**_known(cls, values, "plan config"))
 
 
-def _known(cls: type, data: Mapping[str, Any], what: str) -> dict[str, Any]:
-    allowed = [f.name for f in dataclasses.fields(cls)]
-    unknown = sorted(set(data) - set(allowed))
-    if unknown:
-        raise SpecError(f"{what}: unknown key(s) {unknown}; allowed: {allowed}")
-    return dict(data)
+_known = known_fields
 
 
 @dataclass

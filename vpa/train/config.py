@@ -11,6 +11,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from vpa.config import known_fields
 from vpa.errors import SpecError
 
 
@@ -80,11 +81,7 @@ class TrainConfig:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> TrainConfig:
         """Rebuild from ``to_dict()`` output; unknown keys raise SpecError."""
-        allowed = [f.name for f in dataclasses.fields(cls)]
-        unknown = sorted(set(data) - set(allowed))
-        if unknown:
-            raise SpecError(f"train config: unknown key(s) {unknown}; allowed: {allowed}")
-        return cls(**dict(data))
+        return cls(**known_fields(cls, data, "train config"))
 
 
 # Training schedules per preset (the model sizes live with each model's PRESETS).

@@ -20,7 +20,8 @@ import torch
 from torch import Tensor
 
 from vpa.constants import STREAM_LABELLED
-from vpa.data.index import DatasetIndex, build_index
+from vpa.data.build import build_index
+from vpa.data.index import DatasetIndex
 from vpa.errors import DatasetError
 from vpa.models.common import ACTION, ACTION_CHOICE, CONTEXT, NEXT_OBS, OBS
 
@@ -258,7 +259,7 @@ def load_train_data(dataset: str | Path, *, seed: int = 0,
     Raises:
         DatasetError: no such folder, no episodes, or no transitions.
     """
-    from vpa.data.index import BuildConfig
+    from vpa.data.build import BuildConfig
 
     want = BuildConfig(seed=seed, val_fraction=val_fraction)
     try:
