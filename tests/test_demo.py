@@ -25,7 +25,7 @@ def test_demo_end_to_end_and_reuse(tmp_path: Path) -> None:
     assert methods == ["inverse-only", "inverse-only", "vpa", "vpa"]
     report = json.loads(Path(out["report"]["json"]).read_text())
     assert "block-wall" in json.dumps(report)
-    assert "| inverse-only" in out["markdown"] or "inverse-only" in out["markdown"]
+    assert "`inverse-only` | 2 |" in out["markdown"] and "`vpa` | 2 |" in out["markdown"]
     assert Path(out["rrd"]).is_file() and Path(out["rrd"]).stat().st_size > 0
     mtimes = {p: p.stat().st_mtime_ns for p in executions}
     again = run_demo(cfg)
