@@ -43,6 +43,7 @@ from vpa.data.index import (
     index_sha256,
 )
 from vpa.errors import DatasetError
+from vpa.log.container import fsync_dir
 from vpa.log.dataset import list_episodes
 
 Progress = Callable[[int], None]
@@ -167,15 +168,6 @@ def _parquet_bytes(table: pa.Table) -> bytes:
     sink = pa.BufferOutputStream()
     pq.write_table(table, sink, compression="zstd", row_group_size=1 << 20)
     return sink.getvalue().to_pybytes()
-
-
-def _fsync_dir(folder: Path) -> None:
-    with contextlib.suppress(OSError):
-        fd = os.open(folder, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
 
 
 class _NpyWriter:
@@ -370,7 +362,7 @@ def _write_index(d: Path, entries: list[_Entry], image_shape: tuple[int, ...],
     prov_path = d / PROVENANCE_FILE
     with contextlib.suppress(FileNotFoundError):
         prov_path.unlink()
-    _fsync_dir(d)
+    fsync_dir(d)
 
     frames_w = _NpyWriter(d / FRAMES_FILE, (n_total, *image_shape))
     context_w = _NpyWriter(d / CONTEXT_FILE, (n_context, *image_shape))
@@ -468,9 +460,9 @@ def _write_index(d: Path, entries: list[_Entry], image_shape: tuple[int, ...],
         "labelled_transitions": int(np.sum(transitions.column("has_action").to_numpy())),
         "episode_files": [[r["file"], r["sha256"]] for r in ep_rows],
         "files": dict(sorted(files.items()))}
-    _fsync_dir(d)
+    fsync_dir(d)
     _write_bytes(prov_path, _json_bytes(provenance))
-    _fsync_dir(d)
+    fsync_dir(d)
 
 
 _EPISODES_SCHEMA = pa.schema([

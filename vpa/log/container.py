@@ -53,13 +53,14 @@ def publish(partial: Path, final: Path) -> None:
             raise LogWriteError(f"{final} already exists; recorded data is never overwritten"
                                 ) from None
         os.rename(partial, final)
-        _fsync_dir(final.parent)
+        fsync_dir(final.parent)
         return
     partial.unlink()
-    _fsync_dir(final.parent)
+    fsync_dir(final.parent)
 
 
-def _fsync_dir(folder: Path) -> None:
+def fsync_dir(folder: Path) -> None:
+    """Make a rename/link in ``folder`` durable (best effort: not every file system can)."""
     with contextlib.suppress(OSError):
         fd = os.open(folder, os.O_RDONLY)
         try:

@@ -31,7 +31,7 @@ from vpa.constants import (
     STATUSES,
 )
 from vpa.errors import LogReadError, LogWriteError
-from vpa.log.container import McapFile, _fsync_dir, final_path, partial_path, publish
+from vpa.log.container import McapFile, final_path, fsync_dir, partial_path, publish
 from vpa.log.metadata import EpisodeFacts
 from vpa.log.scan import MAGIC, Scan, scan
 from vpa.log.writer import status_record
@@ -159,7 +159,7 @@ def recover_partial(partial: str | Path, *, force_remove_leftover: bool = False,
     publish(temp, final)  # refuses if <id>.mcap appeared meanwhile; temp stays then
     with contextlib.suppress(FileNotFoundError):  # removed meanwhile: nothing left to do
         p.unlink()
-    _fsync_dir(p.parent)
+    fsync_dir(p.parent)
     return Recovery(p, final, ACTION_RECOVERED, len(kept), steps, dropped, s.error)
 
 
@@ -219,7 +219,7 @@ def _leftover(p: Path, final: Path, force: bool) -> Recovery:
             f"and before the partial was removed; delete the partial with "
             f"`vpa recover --force-remove-leftover {p}`")
     p.unlink()
-    _fsync_dir(p.parent)
+    fsync_dir(p.parent)
     try:
         steps = int(status[-1].get("steps", "0"))
     except ValueError:
