@@ -172,6 +172,31 @@ def test_a_taken_index_is_skipped_not_overwritten(tmp_path: Path,
     assert partial.read_bytes() == b"someone else's recording"
 
 
+def test_a_publish_between_the_two_looks_still_counts_as_taken(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # Another recorder publishes (link partial -> final, then unlink the partial) just after
+    # we look at one of the two names: the claim test must still see the episode as taken
+    # (CI race with two recorders into one folder).
+    from vpa.log.container import publish
+    from vpa.record import session
+
+    final = tmp_path / "block-wall-labelled-s0-e00001.mcap"
+    partial = tmp_path / (final.name + ".partial")
+    partial.write_bytes(b"their episode")
+    real_exists = Path.exists
+
+    def exists(self: Path, *args: object, **kwargs: object) -> bool:
+        answer = real_exists(self)
+        if real_exists(partial):
+            publish(partial, final)  # the other recorder finishes right after this look
+        return answer
+
+    monkeypatch.setattr(Path, "exists", exists)
+    assert session._taken(final)
+    monkeypatch.undo()
+    assert final.read_bytes() == b"their episode" and not partial.exists()
+
+
 def test_stopping_mid_episode_leaves_a_recoverable_partial(
         tmp_path: Path, tiny_spec: Callable[..., RecorderSpec]) -> None:
     spec = tiny_spec(policy="human", steps=10, flush_every=1)

@@ -173,7 +173,14 @@ class EpisodeResult:
 
 
 def _taken(path: Path) -> bool:
-    return path.exists() or path.with_name(path.name + ".partial").exists()
+    """Whether episode file ``path`` is finished or being recorded (claimed) by anyone.
+
+    The partial is looked at first: a recorder publishes by hard-linking the partial to its
+    final name and only then removing the partial, so a partial seen gone means the final
+    file exists by now. The other order can miss a publish that happens between the two
+    looks (seen in CI: two recorders into one folder).
+    """
+    return path.with_name(path.name + ".partial").exists() or path.exists()
 
 
 def record_episode(env: Any, policy: Policy, spec: RecorderSpec, folder: str | Path,
