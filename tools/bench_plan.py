@@ -3,6 +3,7 @@
     python tools/bench_plan.py                       # small-preset models, random init
     python tools/bench_plan.py --cigan RUN --classifier RUN   # trained block-wall models
     python tools/bench_plan.py --json bench.json
+    python tools/bench_plan.py --speedup-only --repeats 9   # batched vs unbatched alone
 
 Cases (every time is the minimum over ``--repeats`` runs, after one warm-up run):
 
@@ -17,10 +18,19 @@ Cases (every time is the minimum over ``--repeats`` runs, after one warm-up run)
   and goal are encoded block-wall frames.
 - ``decode batched / unbatched``: the same N·K pairs through G in one call and one call per
   pair, interleaved in the same run; likewise the 50 successor pairs of one A* expansion
-  through G and the classifier.
+  through G and the classifier. The speed-up is the ratio of the two minima; the median of
+  the per-round ratios is printed beside it.
 
 Targets (issue 6, this 2-core CPU): interpolation plan < 0.5 s, A* plan < 5 s, batched ≥ 5×
 faster than unbatched.
+
+Where the batched decode goes (small preset, 1 thread, torch.profiler): the five transposed
+convolutions are over 80% of it, the two that write 32x32 and 64x64 maps (16 and 6
+channels) about 60%. Per image those two run only 1.9x and 1.2x faster at batch 128 than
+at batch 1, so batching cannot buy much there: at this size the speed-up stays near 3x,
+short of the 5x target. ``--threads 2`` while other jobs keep both cores busy
+oversubscribes them and slows the 128 one-pair calls several times over, which inflates
+the ratio; compare at 1 thread.
 """
 
 from __future__ import annotations
@@ -54,6 +64,23 @@ def timed(fn: Callable[[], Any], repeats: int) -> tuple[float, Any]:
         out = fn()
         best = min(best, time.perf_counter() - t0)
     return best, out
+
+
+def interleaved(batched: Callable[[], Any], unbatched: Callable[[], Any],
+                repeats: int) -> tuple[float, float, float]:
+    """(min batched s, min unbatched s, median per-round ratio), the two timed in turns.
+
+    Interleaving lets both see the same machine load; each round times each once after a
+    warm-up call.
+    """
+    t_b, t_u, ratios = [], [], []
+    for _ in range(repeats):
+        tb, _ = timed(batched, 1)
+        tu, _ = timed(unbatched, 1)
+        t_b.append(tb)
+        t_u.append(tu)
+        ratios.append(tu / tb)
+    return min(t_b), min(t_u), float(np.median(ratios))
 
 
 def frames(domain: str, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
@@ -111,6 +138,8 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     p.add_argument("--device", default="cpu")
     p.add_argument("--json", help="also write the results here")
+    p.add_argument("--speedup-only", action="store_true",
+                   help="time only batched against unbatched (skip encoding, plans and A*)")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     dev = torch.device(args.device)
@@ -128,32 +157,32 @@ def main() -> None:
     g, clf, kind = by_domain["block-wall"]
     g, clf = g.to(dev).eval(), clf.to(dev).eval() if clf is not None else None
     res["models"] = {d: v[2] for d, v in by_domain.items()}
-    start, goal, _ = frames("block-wall", 0)
-    cfg = PlanConfig(samples=args.samples, waypoints=args.waypoints, encode=EncodeConfig())
-    planner = Planner(g, cfg, classifier=clf, domain="block-wall")
-    t_enc, encs = timed(lambda: planner.encode(np.stack([start, goal])), args.repeats)
-    add("encode (start+goal)", t_enc,
-        f"{cfg.encode.restarts} restarts x {cfg.encode.steps} steps, batched")
-    t_int, r = timed(lambda: planner.plan(start, goal, start_encoding=encs[0],
-                                          goal_encoding=encs[1]), args.repeats)
-    add("interpolate plan", t_int,
-        f"N={args.samples} x K={args.waypoints} decode + classifier + object check")
-    res["cases"]["interpolate plan"]["stages"] = r.timings
-    t_tot, _ = timed(lambda: planner.plan(start, goal), args.repeats)
-    add("interpolate plan_total", t_tot, "with encoding")
+    if not args.speedup_only:
+        start, goal, _ = frames("block-wall", 0)
+        cfg = PlanConfig(samples=args.samples, waypoints=args.waypoints, encode=EncodeConfig())
+        planner = Planner(g, cfg, classifier=clf, domain="block-wall")
+        t_enc, encs = timed(lambda: planner.encode(np.stack([start, goal])), args.repeats)
+        add("encode (start+goal)", t_enc,
+            f"{cfg.encode.restarts} restarts x {cfg.encode.steps} steps, batched")
+        t_int, r = timed(lambda: planner.plan(start, goal, start_encoding=encs[0],
+                                              goal_encoding=encs[1]), args.repeats)
+        add("interpolate plan", t_int,
+            f"N={args.samples} x K={args.waypoints} decode + classifier + object check")
+        res["cases"]["interpolate plan"]["stages"] = r.timings
+        t_tot, _ = timed(lambda: planner.plan(start, goal), args.repeats)
+        add("interpolate plan_total", t_tot, "with encoding")
 
     s_dim, z_dim = g.config.s_dim, g.config.z_dim
     paths = torch.randn(args.samples, args.waypoints + 1, s_dim, device=dev)
     zs = torch.randn(args.samples, z_dim, device=dev)
     pairs = args.samples * args.waypoints
-    t_b = t_u = float("inf")
-    for _ in range(args.repeats):  # interleaved: both see the same machine load
-        tb, _ = timed(lambda: decode_paths(g, paths, zs), 1)
-        tu, _ = timed(lambda: decode_paths(g, paths, zs, batch_size=1), 1)
-        t_b, t_u = min(t_b, tb), min(t_u, tu)
+    t_b, t_u, med = interleaved(lambda: decode_paths(g, paths, zs),
+                                lambda: decode_paths(g, paths, zs, batch_size=1), args.repeats)
     add(f"decode {pairs} pairs, batched", t_b, "one generator call")
-    add(f"decode {pairs} pairs, unbatched", t_u, f"{pairs} calls; {t_u / t_b:.1f}x slower")
+    add(f"decode {pairs} pairs, unbatched", t_u,
+        f"{pairs} calls; {t_u / t_b:.1f}x slower (median round {med:.1f}x)")
     res["decode_speedup"] = t_u / t_b
+    res["decode_speedup_median"] = med
 
     if clf is not None:
         s = torch.zeros(1, s_dim, device=dev).expand(50, -1)
@@ -169,17 +198,15 @@ def main() -> None:
                     for i in range(50):
                         clf.prob(o[i:i + 1], o2[i:i + 1])
 
-        e_b = e_u = float("inf")
-        for _ in range(args.repeats):
-            tb, _ = timed(lambda: expand(0), 1)
-            tu, _ = timed(lambda: expand(1), 1)
-            e_b, e_u = min(e_b, tb), min(e_u, tu)
+        e_b, e_u, med = interleaved(lambda: expand(0), lambda: expand(1), args.repeats)
         add("A* expansion, 50 pairs batched", e_b, "G + classifier, one call each")
-        add("A* expansion, 50 pairs unbatched", e_u, f"{e_u / e_b:.1f}x slower")
+        add("A* expansion, 50 pairs unbatched", e_u,
+            f"{e_u / e_b:.1f}x slower (median round {med:.1f}x)")
         res["expansion_speedup"] = e_u / e_b
+        res["expansion_speedup_median"] = med
 
     # --- A* on block-wall and rope -----------------------------------------------------------
-    for domain, (gm, cm, kind) in by_domain.items():
+    for domain, (gm, cm, kind) in ({} if args.speedup_only else by_domain).items():
         gm = gm.to(dev).eval()
         cm = cm.to(dev).eval() if cm is not None else None
         # A random classifier scores everything alike (about 0.5 or below): check every
@@ -214,7 +241,7 @@ def main() -> None:
             add(f"astar plan ({domain})", float("nan"), f"failed: {exc}"[:120])
 
     # --- A* cost against the goal's distance (random-init block-wall, latent units) ----------
-    if by_domain["block-wall"][2] == "random-init":
+    if by_domain["block-wall"][2] == "random-init" and not args.speedup_only:
         g, clf, _ = by_domain["block-wall"]
         direction = torch.as_tensor(np.random.default_rng(0).normal(size=g.config.s_dim),
                                     dtype=torch.float32)
@@ -248,9 +275,11 @@ def main() -> None:
                 if "failed" not in row else row["failed"])
         print(f"  A* goal at {row['distance']:g} ({row['prune']:5s}): "
               f"{row['seconds']:7.3f} s  {what}")
-    print(f"batched speed-up: decode {res['decode_speedup']:.1f}x"
-          + (f", A* expansion {res['expansion_speedup']:.1f}x" if "expansion_speedup" in res
-             else "") + " (target >= 5x)")
+    print(f"batched speed-up: decode {res['decode_speedup']:.1f}x "
+          f"(median round {res['decode_speedup_median']:.1f}x)"
+          + (f", A* expansion {res['expansion_speedup']:.1f}x "
+             f"(median round {res['expansion_speedup_median']:.1f}x)"
+             if "expansion_speedup" in res else "") + " (target >= 5x)")
     text = json.dumps(res, indent=2, default=float)
     print(text)
     if args.json:

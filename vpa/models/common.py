@@ -236,24 +236,65 @@ def down_stack(
     return nn.Sequential(*layers)
 
 
+class _UpConv0(nn.ConvTranspose2d):
+    """up_stack's first layer: channels-last output in eval mode on the CPU without autograd.
+
+    The transposed convolutions after it then run oneDNN's channels-last kernels, which on
+    the 2-core benchmark CPU cut a batched 128-pair decode by about a quarter
+    (tools/bench_plan.py). Train mode and gradients keep NCHW, so training is unchanged.
+    Same parameters and state_dict keys as nn.ConvTranspose2d.
+    """
+
+    def forward(self, input: Tensor, output_size: list[int] | None = None) -> Tensor:
+        """ConvTranspose2d.forward; channels-last out in eval mode on the CPU, gradient-free."""
+        out = super().forward(input, output_size)
+        if not self.training and out.device.type == "cpu" and not out.requires_grad:
+            out = out.contiguous(memory_format=torch.channels_last)
+        return out
+
+
+class _Tanh(nn.Module):
+    """nn.Tanh, computed in place as 2·sigmoid(2x) − 1 in eval mode on the CPU without autograd.
+
+    The same function (float32 results within 2.4e-7 of torch.tanh, still in [-1, 1]).
+    On the benchmark CPU torch.tanh is several times slower per element than sigmoid, and
+    working in place spares a fresh (B, 2C, 64, 64) buffer and its page faults. In train
+    mode, with autograd or off the CPU it is torch.tanh, as before. In place, like
+    nn.ReLU(inplace=True): only for a tensor nothing else reads, as in up_stack. No
+    parameters, so state_dicts are unchanged.
+    """
+
+    def forward(self, x: Tensor) -> Tensor:
+        """tanh(x)."""
+        if self.training or x.device.type != "cpu" or x.requires_grad:
+            return torch.tanh(x)
+        return x.mul_(2.0).sigmoid_().mul_(2.0).sub_(1.0)
+
+
 def up_stack(in_features: int, widths: Sequence[int], out_channels: int) -> nn.Sequential:
     """DCGAN decoder: (B, in, 1, 1) -> (B, out_channels, 64, 64) in [-1, 1].
 
     A 4x4 transposed convolution takes 1x1 to 4x4, then one stride-2 layer per width after the
     first and a last one to ``out_channels`` (five layers in all for four widths), each with
     BatchNorm and LeakyReLU(0.2), the last with Tanh.
+
+    In eval mode on the CPU without autograd (planning), the first layer hands on
+    channels-last activations and the Tanh is 2·sigmoid(2x) − 1 in place (``_UpConv0``,
+    ``_Tanh``): the same function, faster there. Layer indices, hence state_dict keys, are
+    those of the plain stack.
     """
     layers: list[nn.Module] = []
     prev = in_features
     for i, width in enumerate(widths):
         stride, pad = (1, 0) if i == 0 else (2, 1)
+        conv = _UpConv0 if i == 0 else nn.ConvTranspose2d
         layers += [
-            _init(nn.ConvTranspose2d(prev, width, 4, stride, pad, bias=False)),
+            _init(conv(prev, width, 4, stride, pad, bias=False)),
             _init(nn.BatchNorm2d(width)),
             nn.LeakyReLU(0.2),
         ]
         prev = width
-    layers += [_init(nn.ConvTranspose2d(prev, out_channels, 4, 2, 1)), nn.Tanh()]
+    layers += [_init(nn.ConvTranspose2d(prev, out_channels, 4, 2, 1)), _Tanh()]
     return nn.Sequential(*layers)
 
 

@@ -31,7 +31,8 @@ def generate_pairs(model: CIGAN, s: Tensor, s2: Tensor, z: Tensor, context: Tens
         batch_size: rows per generator call; 0 puts every row in one call.
 
     Returns:
-        (o, o2), each (M, C, 64, 64) in [-1, 1].
+        (o, o2), each (M, C, 64, 64) in [-1, 1]; from a single call, views of G's output
+        (not contiguous), since copying them would only cost time.
     """
     m = s.shape[0]
     step = m if batch_size <= 0 else batch_size
@@ -47,6 +48,8 @@ def generate_pairs(model: CIGAN, s: Tensor, s2: Tensor, z: Tensor, context: Tens
             o, o2 = model.generate(s[lo:hi], s2[lo:hi], z[lo:hi], ctx)
             firsts.append(o)
             seconds.append(o2)
+    if len(firsts) == 1:
+        return firsts[0], seconds[0]
     return torch.cat(firsts), torch.cat(seconds)
 
 
