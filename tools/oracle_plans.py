@@ -1,0 +1,128 @@
+"""How well the inverse model tracks *true* plans: block-wall waypoints rendered by the simulator.
+
+    python tools/oracle_plans.py --inverse runs/bw-inverse
+    python tools/oracle_plans.py --inverse runs/bw-inverse --spacing 0.05,0.1 --steps 1,2,3
+
+Separates the two halves of VPA: if the inverse model reaches the goal along a plan of real
+frames, a failing VPA run is the generated plan's fault (its images, or waypoints too far
+apart), not the controller's. For every task of the block-wall suite the oracle path goes
+from the start straight to the goal, or, when the wall is in the way, around the wall's
+nearer end (``--clearance`` beyond it); waypoints are spaced at most ``--spacing`` metres and
+rendered with ``set_state`` + ``observe``. The inverse model then takes ``--steps`` actions
+toward each waypoint, exactly as the VPA loop does (no replanning). ``inverse-only`` (the
+goal image alone, ``--max-steps`` actions) runs on the same tasks for comparison.
+
+Prints a table (success rate within the suite's threshold, final L2 mean ± std) and JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import sys
+from typing import Any
+
+import numpy as np
+import torch
+
+from vpa.act.control import InverseController
+from vpa.act.models import Models
+from vpa.act.task import Task, make_task_env
+from vpa.evaluate.suites import load_suite, segment_crosses_box
+
+
+def oracle_path(task: Task, env: Any, spacing: float, clearance: float) -> list[np.ndarray]:
+    """Block positions from start to goal, around the wall when it is in the way."""
+    p = env.params()
+    center = np.array([p["wall_center_x_m"], p["wall_center_y_m"]])
+    half = np.array([p["wall_half_x_m"], p["wall_half_y_m"]])
+    start, goal = np.asarray(task.start_state[:2]), np.asarray(task.goal_state[:2])
+    corners = [start]
+    if segment_crosses_box(start, goal, center, half):
+        # pass the wall at its long side's nearer end (the wall's long axis is its larger half)
+        axis = int(half[1] > half[0])
+        side = 1.0 if (start[axis] + goal[axis]) / 2 >= center[axis] else -1.0
+        end = center[axis] + side * (half[axis] + clearance)
+        a, b = start.copy(), goal.copy()
+        a[axis] = end
+        b[axis] = end
+        corners += [a, b]
+    corners.append(goal)
+    path = [start]
+    for a, b in itertools.pairwise(corners):
+        n = max(1, int(np.ceil(np.linalg.norm(b - a) / spacing)))
+        path += [a + (b - a) * (k / n) for k in range(1, n + 1)]
+    return path
+
+
+def run(task: Task, controller_model: Any, mode: str, spacing: float, steps: int,
+        max_steps: int, clearance: float) -> float:
+    """Final distance to the goal of one task tracked by ``mode`` (oracle or inverse-only)."""
+    with make_task_env(task) as env:
+        ctl = InverseController(controller_model, env.action_names)
+        env.set_state(task.goal_state)
+        goal_image = env.observe()
+        targets = []
+        if mode == "oracle":
+            for q in oracle_path(task, env, spacing, clearance)[1:]:
+                env.set_state(q)
+                targets.append(env.observe())
+        else:
+            targets = [goal_image] * max_steps
+            steps = 1
+        env.set_state(task.start_state)
+        obs = env.observe()
+        for target in targets:
+            for _ in range(steps):
+                obs = env.step(ctl.act(obs, target))[0]
+        return float(env.distance(env.get_state(), task.goal_state))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--inverse", required=True, help="block-wall inverse-model run")
+    ap.add_argument("--suite", default="suites/block-wall.json")
+    ap.add_argument("--spacing", default="0.05,0.1", help="waypoint spacings, metres")
+    ap.add_argument("--steps", default="1,2", help="inverse-model steps per waypoint")
+    ap.add_argument("--max-steps", type=int, default=100, help="inverse-only step budget")
+    ap.add_argument("--clearance", type=float, default=0.2,
+                    help="how far beyond the wall's end the path passes, metres")
+    ap.add_argument("--tasks", type=int, default=0, help="the first N tasks (0: all)")
+    ap.add_argument("--json", default="", help="also write the results here")
+    args = ap.parse_args(argv)
+    torch.set_num_threads(1)
+    models = Models.load(None, args.inverse)
+    suite = load_suite(args.suite)
+    if suite.domain != "block-wall":
+        print(f"oracle_plans: {args.suite} is a {suite.domain} suite; the oracle path is "
+              "defined for block-wall only", file=sys.stderr)
+        return 2
+    tasks = suite.tasks[: args.tasks] if args.tasks else suite.tasks
+    threshold = float(suite.constraints.get("success_threshold_m", 0.5))
+    rows = []
+    cases = [("inverse-only", 0.0, 1)] + [("oracle", float(sp), int(k))
+                                          for sp in args.spacing.split(",")
+                                          for k in args.steps.split(",")]
+    for mode, spacing, steps in cases:
+        d = np.array([run(t, models.inverse, mode, spacing, steps, args.max_steps,
+                          args.clearance) for t in tasks])
+        rows.append({"method": mode, "spacing_m": spacing, "steps_per_waypoint": steps,
+                     "tasks": len(tasks), "success": float(np.mean(d < threshold)),
+                     "l2_mean": float(d.mean()), "l2_std": float(d.std())})
+    print("| method | spacing (m) | steps/waypoint | success | L2 |")
+    print("|---|--:|--:|--:|---|")
+    for r in rows:
+        sp = f"{r['spacing_m']:.3f}" if r["method"] == "oracle" else "—"
+        print(f"| {r['method']} | {sp} | {r['steps_per_waypoint']} | {r['success']:.0%} | "
+              f"{r['l2_mean']:.3f} ± {r['l2_std']:.3f} |")
+    out = {"suite": args.suite, "inverse": args.inverse, "threshold_m": threshold, "rows": rows}
+    print(json.dumps(out))
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(out, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
