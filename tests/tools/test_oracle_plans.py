@@ -1,0 +1,40 @@
+"""tools/oracle_plans.py: the true block-wall path goes around the wall in small hops."""
+
+from __future__ import annotations
+
+import importlib.util
+import itertools
+from pathlib import Path
+
+import numpy as np
+
+from vpa.act.task import make_task_env
+from vpa.evaluate.suites import load_suite, segment_crosses_box
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _tool():  # type: ignore[no-untyped-def]
+    spec = importlib.util.spec_from_file_location("oracle_plans", ROOT / "tools/oracle_plans.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_oracle_path_avoids_the_wall_in_hops_no_longer_than_the_spacing() -> None:
+    tool = _tool()
+    suite = load_suite(ROOT / "suites/block-wall.json")
+    for task in suite.tasks[:5]:
+        with make_task_env(task) as env:
+            p = env.params()
+            path = tool.oracle_path(task, env, 0.05, 0.2)
+        center = np.array([p["wall_center_x_m"], p["wall_center_y_m"]])
+        half = np.array([p["wall_half_x_m"], p["wall_half_y_m"]])
+        assert np.allclose(path[0], task.start_state[:2])
+        assert np.allclose(path[-1], task.goal_state[:2])
+        hops = np.linalg.norm(np.diff(np.asarray(path), axis=0), axis=1)
+        assert hops.max() <= 0.05 + 1e-9
+        # the suite puts the wall across every straight start-goal line; the path goes round
+        for a, b in itertools.pairwise(path):
+            assert not segment_crosses_box(a, b, center, half)
