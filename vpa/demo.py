@@ -92,15 +92,15 @@ def run_demo(cfg: DemoConfig) -> dict[str, Any]:
     data = demo_dataset(cfg.dataset, labelled=cfg.labelled, observation=cfg.observation,
                         steps=20, workers=2)
     _say(f"dataset: {data.transitions} transitions")
-    # The settings of the block-wall CIGAN that drew recognisable pairs on this CPU (issue 5
-    # note): batch 32, instance noise annealed over 4 epochs, information weight raised
-    # every epoch.
+    # Batch 32 for more updates in the CPU's few minutes; the small preset itself compresses
+    # the instance-noise and information-weight schedules (vpa.models.cigan.PRESETS).
     cigan = _train("cigan", cfg, cfg.epochs_cigan, batch_size=32,
-                   max_steps_per_epoch=cfg.cigan_steps_per_epoch,
-                   model_overrides={"instance_noise_anneal_epochs": 4, "info_weight_every": 1})
+                   max_steps_per_epoch=cfg.cigan_steps_per_epoch)
     inverse = _train("inverse", cfg, cfg.epochs_inverse)
-    classifier = _train("classifier", cfg, cfg.epochs_classifier, cigan_model=str(cigan),
-                        max_steps_per_epoch=150)
+    # The paper's classifier: real one-step pairs against random real pairs. Generated pairs
+    # as extra negatives (--cigan) teach it to reject everything generated: it scored the
+    # planner's pairs ~0.0002, so A* pruning at 0.5 cut every expansion (session 2 note).
+    classifier = _train("classifier", cfg, cfg.epochs_classifier, max_steps_per_epoch=150)
     _say(f"evaluating vpa and inverse-only on {cfg.tasks} block-wall tasks")
     result = evaluate(EvalConfig(suite="block-wall", methods=("vpa", "inverse-only"),
                                  out=str(runs / "eval"), cigan=str(cigan), inverse=str(inverse),

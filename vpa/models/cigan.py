@@ -248,8 +248,17 @@ PRESETS: dict[str, CIGANConfig] = {
     "debug": CIGANConfig(channels=3, s_dim=4, z_dim=2, width=4, posterior_hidden=8,
                          transition_hidden=(8,), context_width=2, context_dim=4),
     # Trains on a 2-core CPU in minutes on 64x64 images; rope jobs override channels/z_dim.
+    # Unlike the appendix table, D has no BatchNorm (spectral normalisation only): D sees real
+    # and generated pairs in separate batches, and with BatchNorm after every convolution
+    # this small G learned to hide s in a global tint that the batch statistics normalise
+    # away, drew no block, and D won (p_fake 0.02); without it the same 2.4k steps drew the
+    # block in ~80% of samples with p_fake ~0.28 (tools-free probe, session 2 note). The
+    # schedule is compressed to the CPU's few thousand steps: instance noise gone after 4
+    # epochs, the information weight raised every epoch.
     "small": CIGANConfig(channels=3, s_dim=10, z_dim=2, width=16, posterior_hidden=32,
-                         transition_hidden=(32, 32), context_width=8, context_dim=16),
+                         transition_hidden=(32, 32), context_width=8, context_dim=16,
+                         d_batchnorm=False, instance_noise_anneal_epochs=4,
+                         info_weight_every=1),
     # Appendix table III: the rope model (filters 128..1024, S = 10, no z, one channel).
     "paper": CIGANConfig(),
     # The block domains: half the rope filters; S and Z as in the Causal InfoGAN code (7, 2).
