@@ -106,6 +106,10 @@ def _wait_for_episode(folder: Path, proc: subprocess.Popen[str], timeout: float 
     raise AssertionError("no episode appeared")
 
 
+def _ctrl_c_as_in_a_terminal() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.mark.parametrize(("sig", "workers"), [(signal.SIGINT, 1), (signal.SIGTERM, 1),
                                                (signal.SIGTERM, 2)])
 def test_interrupt_keeps_finished_episodes_and_aborts_the_rest(
@@ -113,9 +117,12 @@ def test_interrupt_keeps_finished_episodes_and_aborts_the_rest(
     # The rope: ~30 ms per step, so the signal lands inside an episode.
     spec = write_spec(domain="rope-static", episodes=50, steps=8)
     out = tmp_path / "out"
+    # A test run started in the background (``cmd &``, CI) ignores SIGINT, and a child
+    # inherits that (Python then leaves SIGINT ignored): restore Ctrl-C for the recorder.
     proc = subprocess.Popen([sys.executable, "-m", "vpa", "record", str(spec), "--out",
                              str(out), "--workers", str(workers), "--json"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_ctrl_c_as_in_a_terminal)
     _wait_for_episode(out, proc)
     proc.send_signal(sig)
     stdout, stderr = proc.communicate(timeout=30)

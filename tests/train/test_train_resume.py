@@ -112,3 +112,22 @@ def test_resume_refuses_other_config_or_data(block_wall: Path, tmp_path: Path) -
     record_into(data, "block-wall-human", episodes=1, steps=4, wall="fixed")
     with pytest.raises(TrainError, match="another version of the dataset"):
         train(debug_config("vae", data, run, epochs=3), progress=False)
+
+
+def test_resume_compares_the_model_it_rebuilds_not_the_overrides(block_wall: Path,
+                                                                 tmp_path: Path) -> None:
+    # A run trained with d_batchnorm=true, later resumed when the preset's default is another:
+    # the same overrides would rebuild another model (a state_dict mismatch); say which
+    # --set restores it, and accept other overrides that rebuild the same model.
+    run = tmp_path / "run"
+    train(debug_config("cigan", block_wall, run, epochs=1,
+                       model_overrides={"d_batchnorm": True}), progress=False)
+    with pytest.raises(TrainError, match=r"\(d_batchnorm; .*resume with --set "
+                                         r"d_batchnorm=true, or choose another --out"):
+        train(debug_config("cigan", block_wall, run, epochs=2,
+                           model_overrides={"d_batchnorm": False}), progress=False)
+    width = json.loads((run / "model.json").read_text())["config"]["width"]
+    again = train(debug_config("cigan", block_wall, run, epochs=2,  # other overrides, same model
+                               model_overrides={"d_batchnorm": True, "width": width}),
+                  progress=False)
+    assert again.resumed_from_epoch == 1

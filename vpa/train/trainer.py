@@ -78,7 +78,10 @@ def _check_resume(run: Path, cfg: TrainConfig) -> None:
         raise TrainError(f"{run} is not a vpa training run ({path}: {exc}); choose another "
                          "--out") from exc
     mine = json.loads(json.dumps(cfg.to_dict()))  # as saved: tuples become lists
-    differ = sorted(k for k in mine if k not in RESUMABLE_CHANGES and saved.get(k) != mine[k])
+    # With a model.json the model's resolved config is compared instead (_check_same_model):
+    # the same model may be asked for with other overrides once a preset's defaults change.
+    exempt = RESUMABLE_CHANGES + (("model_overrides",) if (run / "model.json").is_file() else ())
+    differ = sorted(k for k in mine if k not in exempt and saved.get(k) != mine[k])
     if differ:
         raise TrainError(f"{run} is a run with a different config ({', '.join(differ)} differ); "
                          "resume with the same settings or choose another --out")
@@ -97,6 +100,24 @@ def _check_same_data(run: Path, data: TrainData) -> None:
         raise TrainError(f"{run} was trained on another version of the dataset (index hash "
                          f"{str(saved)[:12]}…, now {data.index_hash[:12]}…); train into a new "
                          "--out")
+
+
+def _check_same_model(run: Path, config: dict[str, Any]) -> None:
+    """A resumed run must rebuild the model it saved (a preset's defaults may have changed)."""
+    path = run / "model.json"
+    if not path.is_file():
+        return
+    try:
+        saved = json.loads(path.read_text())["config"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise TrainError(f"{path} is unreadable ({exc}); choose another --out") from exc
+    mine = json.loads(json.dumps(config))  # as saved: tuples become lists
+    differ = sorted(k for k in set(saved) | set(mine) if saved.get(k) != mine.get(k))
+    if differ:
+        sets = " ".join(f"--set {k}={json.dumps(saved.get(k))}" for k in differ)
+        raise TrainError(f"{run} holds a model built with other settings ({', '.join(differ)}; "
+                         f"the preset's defaults may have changed since): resume with {sets}, "
+                         "or choose another --out")
 
 
 def train(cfg: TrainConfig, *, progress: bool = True, data: TrainData | None = None) -> Result:
@@ -144,6 +165,7 @@ def _train(cfg: TrainConfig, run: Path, resuming: bool, device: torch.device, pr
     last = run / checkpoint.CKPT_DIR / checkpoint.LAST
     if resuming:
         _check_same_data(run, data)
+        _check_same_model(run, job.model.config.to_dict())  # type: ignore[union-attr,operator]
     if resuming and last.is_file():
         payload = checkpoint.load(last, map_location=device)
         try:
