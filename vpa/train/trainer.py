@@ -114,7 +114,8 @@ def _check_same_model(run: Path, config: dict[str, Any]) -> None:
     mine = json.loads(json.dumps(config))  # as saved: tuples become lists
     differ = sorted(k for k in set(saved) | set(mine) if saved.get(k) != mine.get(k))
     if differ:
-        sets = " ".join(f"--set {k}={json.dumps(saved.get(k))}" for k in differ)
+        sets = " ".join(f"--set {k}={json.dumps(saved.get(k), separators=(',', ':'))}"
+                        for k in differ)
         raise TrainError(f"{run} holds a model built with other settings ({', '.join(differ)}; "
                          f"the preset's defaults may have changed since): resume with {sets}, "
                          "or choose another --out")
