@@ -6,7 +6,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
+
 from vpa.demo import DemoConfig, run_demo
+from vpa.errors import RunMismatchError
 from vpa.evaluate.report import executions_folder
 from vpa.log.dataset import list_episodes
 from vpa.log.reader import EpisodeReader
@@ -31,3 +34,12 @@ def test_demo_end_to_end_and_reuse(tmp_path: Path) -> None:
     again = run_demo(cfg)
     assert again["markdown"] == out["markdown"]
     assert {p: p.stat().st_mtime_ns for p in executions} == mtimes
+    # An earlier demo's model of other settings (a preset default changed since): one clear
+    # error naming what to delete, never a silent reuse and never a half-loaded model.
+    saved = tmp_path / "runs" / "cigan" / "config.json"
+    old = json.loads(saved.read_text())
+    old["lr"] = old["lr"] * 2
+    saved.write_text(json.dumps(old))
+    with pytest.raises(RunMismatchError, match=r"earlier demo's cigan, trained with other "
+                                               r"settings; delete .*cigan to train it again"):
+        run_demo(cfg)

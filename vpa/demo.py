@@ -17,6 +17,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from vpa.errors import RunMismatchError
+
 DEMO_RUNS = Path("runs") / "demo-block-wall"
 
 
@@ -57,18 +59,39 @@ def _say(msg: str) -> None:
     print(f"[demo] {msg}", file=sys.stderr, flush=True)
 
 
+def _finished_as(run: Path, config: dict[str, Any], epochs: int) -> bool:
+    """Whether ``run`` finished ``epochs`` epochs with this config (threads aside)."""
+    try:
+        done = json.loads((run / "result.json").read_text())
+        saved = json.loads((run / "config.json").read_text())
+    except (OSError, ValueError):
+        return False
+    mine = json.loads(json.dumps(config))  # as saved: tuples become lists
+    same = all(saved.get(k) == v for k, v in mine.items() if k not in ("threads", "device"))
+    return bool(same and done.get("epochs") == epochs)
+
+
 def _train(model: str, cfg: DemoConfig, epochs: int, **extra: Any) -> Path:
     """Train (or reuse) one model; returns its run directory."""
     from vpa.train import resolve, train
 
     out = Path(cfg.runs) / model
-    done = out / "result.json"
-    if done.is_file() and json.loads(done.read_text()).get("epochs") == epochs:
+    job = resolve(model, cfg.dataset, str(out), cfg.preset, epochs=epochs, seed=cfg.seed,
+                  threads=cfg.threads or None, **extra)
+    if _finished_as(out, job.to_dict(), epochs):
         _say(f"{model}: reusing {out}")
         return out
+    # Anything else goes through train(): it resumes a shorter run of the same settings and
+    # refuses, in one line, a run of other settings (e.g. an older demo's).
     _say(f"training {model} ({epochs} epochs, {cfg.preset} preset) → {out}")
-    result = train(resolve(model, cfg.dataset, str(out), cfg.preset, epochs=epochs, seed=cfg.seed,
-                           threads=cfg.threads or None, **extra))
+    earlier = (out / "config.json").is_file()
+    try:
+        result = train(job)
+    except RunMismatchError as exc:
+        if not earlier:
+            raise
+        raise RunMismatchError(f"{out} holds an earlier demo's {model}, trained with other "
+                               f"settings; delete {out} to train it again") from exc
     figures = ", ".join(f"{k}={v:.3g}" for k, v in result.final.items())
     _say(f"{model}: {result.steps} steps in {result.seconds:.0f} s; held-out {figures}")
     return out

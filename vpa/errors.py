@@ -43,6 +43,10 @@ class TrainError(VpaError):
     """A training job cannot start or continue."""
 
 
+class RunMismatchError(TrainError):
+    """A run directory holds a run of other settings (config or model) than the job's."""
+
+
 class PlanError(VpaError):
     """No plan could be made (bad start/goal, budget exhausted, model missing parts)."""
 

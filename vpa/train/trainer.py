@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from vpa import __version__
-from vpa.errors import TrainError, VpaError
+from vpa.errors import RunMismatchError, TrainError, VpaError
 from vpa.train import artifacts, checkpoint
 from vpa.train.config import TrainConfig
 from vpa.train.data import TrainData, load_train_data
@@ -83,8 +83,8 @@ def _check_resume(run: Path, cfg: TrainConfig) -> None:
     exempt = RESUMABLE_CHANGES + (("model_overrides",) if (run / "model.json").is_file() else ())
     differ = sorted(k for k in mine if k not in exempt and saved.get(k) != mine[k])
     if differ:
-        raise TrainError(f"{run} is a run with a different config ({', '.join(differ)} differ); "
-                         "resume with the same settings or choose another --out")
+        raise RunMismatchError(f"{run} is a run with a different config ({', '.join(differ)} "
+                               "differ); resume with the same settings or choose another --out")
 
 
 def _check_same_data(run: Path, data: TrainData) -> None:
@@ -116,9 +116,9 @@ def _check_same_model(run: Path, config: dict[str, Any]) -> None:
     if differ:
         sets = " ".join(f"--set {k}={json.dumps(saved.get(k), separators=(',', ':'))}"
                         for k in differ)
-        raise TrainError(f"{run} holds a model built with other settings ({', '.join(differ)}; "
-                         f"the preset's defaults may have changed since): resume with {sets}, "
-                         "or choose another --out")
+        raise RunMismatchError(f"{run} holds a model built with other settings "
+                               f"({', '.join(differ)}; the preset's defaults may have changed "
+                               f"since): resume with {sets}, or choose another --out")
 
 
 def train(cfg: TrainConfig, *, progress: bool = True, data: TrainData | None = None) -> Result:
