@@ -29,14 +29,13 @@ import torch
 from vpa.act.control import InverseController
 from vpa.act.models import Models
 from vpa.act.task import Task, make_task_env
-from vpa.evaluate.suites import load_suite, segment_crosses_box
+from vpa.errors import VpaError
+from vpa.evaluate.suites import load_suite, segment_crosses_box, wall_box
 
 
 def oracle_path(task: Task, env: Any, spacing: float, clearance: float) -> list[np.ndarray]:
     """Block positions from start to goal, around the wall when it is in the way."""
-    p = env.params()
-    center = np.array([p["wall_center_x_m"], p["wall_center_y_m"]])
-    half = np.array([p["wall_half_x_m"], p["wall_half_y_m"]])
+    center, half = wall_box(env)
     start, goal = np.asarray(task.start_state[:2]), np.asarray(task.goal_state[:2])
     corners = [start]
     if segment_crosses_box(start, goal, center, half):
@@ -91,9 +90,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tasks", type=int, default=0, help="the first N tasks (0: all)")
     ap.add_argument("--json", default="", help="also write the results here")
     args = ap.parse_args(argv)
+    try:
+        spacings = [float(v) for v in args.spacing.split(",")]
+        steps = [int(v) for v in args.steps.split(",")]
+    except ValueError as exc:
+        ap.error(f"--spacing and --steps are comma-separated numbers ({exc})")
+    if min(spacings) <= 0 or min(steps) < 1 or args.max_steps < 1:
+        ap.error("--spacing must be > 0 m, --steps and --max-steps >= 1")
     torch.set_num_threads(1)
-    models = Models.load(None, args.inverse)
-    suite = load_suite(args.suite)
+    try:
+        models = Models.load(None, args.inverse)
+        suite = load_suite(args.suite)
+    except VpaError as exc:
+        print(f"oracle_plans: error: {exc}", file=sys.stderr)
+        return 2
     if suite.domain != "block-wall":
         print(f"oracle_plans: {args.suite} is a {suite.domain} suite; the oracle path is "
               "defined for block-wall only", file=sys.stderr)
@@ -101,9 +111,7 @@ def main(argv: list[str] | None = None) -> int:
     tasks = suite.tasks[: args.tasks] if args.tasks else suite.tasks
     threshold = float(suite.constraints.get("success_threshold_m", 0.5))
     rows = []
-    cases = [("inverse-only", 0.0, 1)] + [("oracle", float(sp), int(k))
-                                          for sp in args.spacing.split(",")
-                                          for k in args.steps.split(",")]
+    cases = [("inverse-only", 0.0, 1)] + [("oracle", sp, k) for sp in spacings for k in steps]
     for mode, spacing, steps in cases:
         d = np.array([run(t, models.inverse, mode, spacing, steps, args.max_steps,
                           args.clearance) for t in tasks])

@@ -11,36 +11,25 @@ on it, once per session (block-wall reuses the plan tests' kit).
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO / "tests" / "plan"))  # plan_kit, when run alone
+
+from plan_kit import one_thread  # noqa: E402 - after the path it is found on
 
 TEST_ACT: dict[str, Any] = {
     "max_steps": 3, "waypoints": 2, "n_plan_samples": 2,
     "plan_options": {"encode": {"restarts": 1, "steps": 1},
                      "astar": {"max_nodes": 3, "neighbours": 4, "max_seconds": 0.5}}}
 """ActConfig fields that make a debug execution take a fraction of a second."""
-
-
-@contextlib.contextmanager
-def one_thread() -> Iterator[None]:
-    """torch on one thread (the machine is shared; tiny models gain nothing from two)."""
-    saved = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(saved)
 
 
 def task_dict(task_id: str, domain: str = "block-wall", suite: str = "") -> dict[str, Any]:

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from vpa.act.task import make_task_env
-from vpa.evaluate.suites import load_suite, segment_crosses_box
+from vpa.evaluate.suites import load_suite, segment_crosses_box, wall_box
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -27,10 +27,8 @@ def test_oracle_path_avoids_the_wall_in_hops_no_longer_than_the_spacing() -> Non
     suite = load_suite(ROOT / "suites/block-wall.json")
     for task in suite.tasks[:5]:
         with make_task_env(task) as env:
-            p = env.params()
+            center, half = wall_box(env)
             path = tool.oracle_path(task, env, 0.05, 0.2)
-        center = np.array([p["wall_center_x_m"], p["wall_center_y_m"]])
-        half = np.array([p["wall_half_x_m"], p["wall_half_y_m"]])
         assert np.allclose(path[0], task.start_state[:2])
         assert np.allclose(path[-1], task.goal_state[:2])
         hops = np.linalg.norm(np.diff(np.asarray(path), axis=0), axis=1)

@@ -202,12 +202,17 @@ def segment_crosses_box(a: np.ndarray, b: np.ndarray, center: np.ndarray,
     return True
 
 
+def wall_box(env: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Block-wall: (centre, half extents) of the current scene's wall, metres, (x, y) each."""
+    params = env.params()
+    return (np.array([params["wall_center_x_m"], params["wall_center_y_m"]]),
+            np.array([params["wall_half_x_m"], params["wall_half_y_m"]]))
+
+
 def wall_in_the_way(task: Task) -> bool:
     """Block-wall: the straight segment from the start to the goal crosses the wall."""
     with make_task_env(task) as env:
-        params = env.params()
-    center = np.array([params["wall_center_x_m"], params["wall_center_y_m"]])
-    half = np.array([params["wall_half_x_m"], params["wall_half_y_m"]])
+        center, half = wall_box(env)
     return segment_crosses_box(np.asarray(task.start_state[:2]), np.asarray(task.goal_state[:2]),
                                center, half)
 
@@ -216,10 +221,7 @@ Check = Callable[[Any, np.ndarray, np.ndarray], bool]
 
 
 def _wall_check(env: Any, start: np.ndarray, goal: np.ndarray) -> bool:
-    params = env.params()
-    center = np.array([params["wall_center_x_m"], params["wall_center_y_m"]])
-    half = np.array([params["wall_half_x_m"], params["wall_half_y_m"]])
-    return segment_crosses_box(start[:2], goal[:2], center, half)
+    return segment_crosses_box(start[:2], goal[:2], *wall_box(env))
 
 
 def make_suite(kind: str, *, seed: int | None = None, tasks: int | None = None,
