@@ -24,7 +24,7 @@ test: setup
 
 lint: setup
 	$(BIN)/ruff check vpa tests tools
-	$(BIN)/mypy vpa
+	$(BIN)/mypy vpa tools
 
 clean:
 	rm -rf $(VENV) build *.egg-info

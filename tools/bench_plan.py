@@ -83,6 +83,39 @@ def interleaved(batched: Callable[[], Any], unbatched: Callable[[], Any],
     return min(t_b), min(t_u), float(np.median(ratios))
 
 
+def generator_flops(g: CIGAN) -> float:
+    """FLOPs (2 per multiply-add) of one generated pair: the convolutions and linear layers."""
+    macs = 0
+
+    def hook(mod: torch.nn.Module, inp: tuple[torch.Tensor, ...], out: torch.Tensor) -> None:
+        nonlocal macs
+        w: torch.Tensor = mod.get_parameter("weight")
+        if isinstance(mod, torch.nn.ConvTranspose2d):  # every input pixel meets the kernel
+            macs += int(inp[0][0].numel()) * int(w[0].numel())
+        elif isinstance(mod, torch.nn.Conv2d):  # every output pixel meets the kernel
+            macs += int(out[0].numel()) * int(w[0].numel())
+        elif isinstance(mod, torch.nn.Linear):
+            macs += int(w.numel())
+
+    kinds = (torch.nn.ConvTranspose2d, torch.nn.Conv2d, torch.nn.Linear)
+    hooks = [m.register_forward_hook(hook) for m in g.generator.modules()
+             if isinstance(m, kinds)]
+    s = torch.zeros(1, g.config.s_dim)
+    ctx = torch.zeros(1, g.config.channels, 64, 64) if g.config.context else None
+    with torch.no_grad():
+        g.generate(s, s, torch.zeros(1, g.config.z_dim), ctx)
+    for h in hooks:
+        h.remove()
+    return 2.0 * macs
+
+
+def sgemm_rate(repeats: int = 5, n: int = 1024) -> float:
+    """FLOP/s of an n x n float32 matrix product at the current thread count: the roof."""
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    best, _ = timed(lambda: a @ b, repeats)
+    return 2.0 * n**3 / best
+
+
 def frames(domain: str, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """A start and a goal frame (and the context) of ``domain``."""
     with make_env(domain) as env:
@@ -183,6 +216,15 @@ def main() -> None:
         f"{pairs} calls; {t_u / t_b:.1f}x slower (median round {med:.1f}x)")
     res["decode_speedup"] = t_u / t_b
     res["decode_speedup_median"] = med
+    # The roof: at the core's float32 matrix-product rate, what could batching buy at most?
+    flops, roof = generator_flops(g), sgemm_rate()
+    res["roofline"] = {
+        "mflop_per_pair": flops / 1e6,
+        "sgemm_gflops": roof / 1e9,
+        "batched_gflops": flops * pairs / t_b / 1e9,
+        "unbatched_gflops": flops * pairs / t_u / 1e9,
+        "max_speedup_at_sgemm_rate": (t_u / pairs) / (flops / roof),
+    }
 
     if clf is not None:
         s = torch.zeros(1, s_dim, device=dev).expand(50, -1)
@@ -280,6 +322,12 @@ def main() -> None:
           + (f", A* expansion {res['expansion_speedup']:.1f}x "
              f"(median round {res['expansion_speedup_median']:.1f}x)"
              if "expansion_speedup" in res else "") + " (target >= 5x)")
+    rl = res["roofline"]
+    print(f"roofline: {rl['mflop_per_pair']:.1f} MFLOP per pair; batched decode "
+          f"{rl['batched_gflops']:.1f} GFLOP/s, unbatched {rl['unbatched_gflops']:.1f}, "
+          f"this core's float32 matrix product {rl['sgemm_gflops']:.1f}: batched runs at "
+          f"{rl['batched_gflops'] / rl['sgemm_gflops']:.0%} of it, and even at 100% the "
+          f"speed-up could be at most {rl['max_speedup_at_sgemm_rate']:.1f}x")
     text = json.dumps(res, indent=2, default=float)
     print(text)
     if args.json:

@@ -112,10 +112,10 @@ def main(argv: list[str] | None = None) -> int:
     threshold = float(suite.constraints.get("success_threshold_m", 0.5))
     rows = []
     cases = [("inverse-only", 0.0, 1)] + [("oracle", sp, k) for sp in spacings for k in steps]
-    for mode, spacing, steps in cases:
-        d = np.array([run(t, models.inverse, mode, spacing, steps, args.max_steps,
+    for mode, spacing, k in cases:
+        d = np.array([run(t, models.inverse, mode, spacing, k, args.max_steps,
                           args.clearance) for t in tasks])
-        rows.append({"method": mode, "spacing_m": spacing, "steps_per_waypoint": steps,
+        rows.append({"method": mode, "spacing_m": spacing, "steps_per_waypoint": k,
                      "tasks": len(tasks), "success": float(np.mean(d < threshold)),
                      "l2_mean": float(d.mean()), "l2_std": float(d.std())})
     print("| method | spacing (m) | steps/waypoint | success | L2 |")

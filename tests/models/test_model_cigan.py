@@ -18,6 +18,7 @@ from vpa.models.cigan import (
     g_loss,
     info_weight,
     instance_noise_std,
+    reconstruction_l1,
 )
 
 B = 6
@@ -186,6 +187,77 @@ def test_info_and_transition_losses_decrease() -> None:
     after = step(False)
     assert after["q_nll"] < before["q_nll"] - 1.0
     assert after["transition"] < before["transition"]
+
+
+def test_recon_term_is_off_by_default_and_added_when_weighted() -> None:
+    batch = batch_for(make())
+    gen = torch.Generator
+    plain = g_loss(make(), batch, generator=gen().manual_seed(1))
+    assert "recon" not in plain
+    weighted = g_loss(make(recon_weight=2.0), batch, generator=gen().manual_seed(1))
+    # Same seed and weights: the GAN, info and transition terms are the same draws.
+    rest = weighted["loss"] - 2.0 * weighted["recon"]
+    assert rest.item() == pytest.approx(plain["loss"].item(), rel=1e-5)
+    assert weighted["recon"].item() > 0
+    with pytest.raises(ModelError, match="next_obs"):
+        g_loss(make(recon_weight=1.0), {"obs": batch["obs"]})
+
+
+def scene_with_blocks(n: int, seed: int) -> torch.Tensor:
+    """A grey scene with one bright 4x4 block at a random place per image: (n, 3, 64, 64)."""
+    g = torch.Generator().manual_seed(seed)
+    out = torch.full((n, 3, 64, 64), -0.2)
+    for i, (y, x) in enumerate(torch.randint(0, 60, (n, 2), generator=g).tolist()):
+        out[i, :, y:y + 4, x:x + 4] = 0.9
+    return out
+
+
+@pytest.mark.parametrize("balance", [True, False])
+def test_reconstruction_weighs_the_moving_object(
+    balance: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    model = make(recon_balance=balance)
+    batch = {"obs": scene_with_blocks(B, 0), "next_obs": scene_with_blocks(B, 1)}
+    empty = torch.full((B, 3, 64, 64), -0.2)  # the scene right, the blocks missing
+    monkeypatch.setattr(model, "generate", lambda *a, **k: (empty, empty))
+    loss = reconstruction_l1(model, batch).item()
+    # Per channel, each block pixel is 1.1 off. Balanced, the foreground's half carries it
+    # (the background is exact); as a plain mean, 16 of 4,096 pixels do.
+    expected = 1.1 / 2 if balance else 1.1 * 16 / 4096
+    assert loss == pytest.approx(expected, rel=1e-4)
+
+
+def test_running_scene_only_with_balanced_reconstruction() -> None:
+    assert make().scene_image() is None  # the paper's CIGAN: state_dict keys unchanged
+    assert "scene" not in make().state_dict()
+    assert make(recon_weight=1.0, recon_balance=False).scene_image() is None
+    model = make(recon_weight=1.0)
+    batch = {"obs": scene_with_blocks(B, 0), "next_obs": scene_with_blocks(B, 1)}
+    model.eval()
+    reconstruction_l1(model, batch)
+    assert float(model.get_buffer("scene_updates")) == 0  # eval mode leaves it alone
+    model.train()
+    reconstruction_l1(model, batch)
+    scene = model.scene_image()
+    assert scene is not None and torch.allclose(scene, torch.full_like(scene, -0.2))
+    bright = {k: torch.full_like(v, 0.8) for k, v in batch.items()}
+    reconstruction_l1(model, bright)  # moves 1% of the way: -0.2 + 0.01 * 1.0
+    assert float(scene.mean()) == pytest.approx(-0.19, abs=1e-5)
+    assert float(model.get_buffer("scene_updates")) == 2
+    assert "scene" in model.state_dict()
+
+
+def test_recon_term_trains_g_and_q_to_reproduce_real_pairs() -> None:
+    model = make(recon_weight=1.0, recon_balance=False)
+    batch = {"obs": scene_with_blocks(B, 0), "next_obs": scene_with_blocks(B, 1)}
+    opt = torch.optim.Adam(model.generator_parameters(), lr=2e-3)
+    before = reconstruction_l1(model, batch, torch.Generator().manual_seed(0)).item()
+    for _ in range(40):
+        loss = reconstruction_l1(model, batch, torch.Generator().manual_seed(0))
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    assert loss.item() < 0.5 * before
 
 
 def test_d_loss_decreases_on_a_fixed_batch() -> None:

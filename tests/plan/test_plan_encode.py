@@ -61,3 +61,29 @@ def test_bad_encode_config_is_refused() -> None:
     g = make_model("cigan", "debug").eval()
     with pytest.raises(PlanError, match="init 'zero' is not one of"):
         encode(g, np.zeros((64, 64, 3), np.uint8), config=EncodeConfig(init="zero"))
+
+
+def test_a_model_with_a_scene_weighs_object_pixels_like_scene_pixels() -> None:
+    # A recon-trained model keeps a scene image; encoding then scores the reconstruction by
+    # foreground_l1 against it, so its error is the balanced one, not the plain pixel mean.
+    torch.manual_seed(0)
+    g = make_model("cigan", "debug", recon_weight=1.0).eval()
+    target = np.full((64, 64, 3), 128, np.uint8)
+    target[10:14, 20:24] = (40, 200, 40)  # a small block on a grey table
+    with torch.no_grad():
+        g.get_buffer("scene").fill_(128 / 127.5 - 1.0)
+        g.get_buffer("scene_updates").fill_(1)
+    cfg = EncodeConfig(restarts=1, steps=0)
+    balanced = encode(g, target, config=cfg)[0]
+    with torch.no_grad():
+        g.get_buffer("scene").fill_(5.0)  # nothing matches it: every pixel is "object"
+    plain = encode(g, target, config=cfg)[0]
+    with torch.no_grad():
+        recon = torch.as_tensor(balanced.image, dtype=torch.float32)
+        err = (recon - torch.as_tensor(target, dtype=torch.float32)).abs().sum(-1) / 255 / 3
+        fg = torch.zeros(64, 64, dtype=torch.bool)
+        fg[10:14, 20:24] = True
+    # error is in [0, 1] intensity; uint8 rounding of the image allows ~1/255 slack
+    assert plain.error == pytest.approx(float(err.mean()), abs=3e-3)
+    assert balanced.error == pytest.approx(float(err[fg].mean() + err[~fg].mean()) / 2, abs=3e-3)
+    assert balanced.error > 2 * plain.error  # the block's pixels are the worst reproduced

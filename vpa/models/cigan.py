@@ -213,6 +213,16 @@ class CIGANConfig(ConfigBase):
     """Cap on lambda (appendix: 0.1 on the blocks; higher hurt image quality)."""
     transition_weight: float = 0.1
     """Weight of the loss on |delta| and sigma (CIGAN code: transw = 0.1)."""
+    recon_weight: float = 0.0
+    """Weight of a reconstruction term on real pairs, |G(z, Q(o), Q(o')) - (o, o')|_1 (0 = the
+    paper's CIGAN). Not in the paper: it makes G cover the recorded frames, so that encoding
+    a real start or goal lands on an image of the object rather than an empty table."""
+    recon_balance: bool = True
+    """Average the reconstruction L1 over foreground and background pixels separately and
+    weigh the two halves equally (``foreground_l1``). Foreground: pixels that differ from the
+    static scene (the per-pixel median of the batch) by over 0.2 summed over channels. A
+    block covers ~0.5% of the image, so a plain pixel mean hardly asks for it. The model
+    keeps a running scene image (``CIGAN.scene``) so that encoding can weigh pixels alike."""
 
     def problems(self) -> list[str]:
         """Every invalid field value."""
@@ -238,8 +248,10 @@ class CIGANConfig(ConfigBase):
         if not 0.5 < self.real_label <= 1.0:
             found.append(f"real_label must be in (0.5, 1], got {self.real_label}")
         weights = (self.info_weight_start, self.info_weight_step, self.info_weight_max)
-        if min(*weights, self.instance_noise_start, self.transition_weight) < 0:
-            found.append("info weights, instance_noise_start and transition_weight must be >= 0")
+        if min(*weights, self.instance_noise_start, self.transition_weight,
+               self.recon_weight) < 0:
+            found.append("info weights, instance_noise_start, transition_weight and "
+                         "recon_weight must be >= 0")
         return found
 
 
@@ -300,6 +312,24 @@ class CIGAN(nn.Module):
         self.transition = Transition(
             c.s_dim, c.transition_hidden, c.max_delta, (c.min_std, c.max_std)
         )
+        if c.recon_weight > 0 and c.recon_balance:
+            # The static scene (B = 1), a running per-pixel median of the training frames;
+            # only models trained with the balanced reconstruction have it (old checkpoints
+            # keep their keys). scene_updates counts the batches folded in.
+            self.register_buffer("scene", torch.zeros(1, c.channels, 64, 64))
+            self.register_buffer("scene_updates", torch.zeros(()))
+
+    def scene_image(self) -> Tensor | None:
+        """The running scene image (1, C, 64, 64), or None (no balanced reconstruction)."""
+        scene = getattr(self, "scene", None)
+        return scene if isinstance(scene, Tensor) else None
+
+    @torch.no_grad()
+    def update_scene(self, median: Tensor) -> None:
+        """Fold a batch's per-pixel median (1, C, 64, 64) into the running scene image."""
+        scene, count = self.get_buffer("scene"), self.get_buffer("scene_updates")
+        scene.copy_(median if int(count) == 0 else torch.lerp(scene, median, SCENE_MOMENTUM))
+        count.add_(1)
 
     def generator_parameters(self) -> Iterator[nn.Parameter]:
         """Parameters of G (incl. the context encoder), Q and the transition."""
@@ -432,13 +462,15 @@ def g_loss(model: CIGAN, batch: Batch, *, epoch: int = 0, generator: Rng = None)
     Returns:
         ``loss`` (to minimise over G, Q, transition), ``gan`` (non-saturating),
         ``info`` (minus the mutual-information lower bound), ``q_nll`` (-log Q on s and s'),
-        ``transition`` (mean of sum |delta| + sum sigma), ``info_weight``.
+        ``transition`` (mean of sum |delta| + sum sigma), ``info_weight``, and ``recon``
+        (``reconstruction_l1``) when ``recon_weight`` > 0.
 
     Raises:
         ModelError: the batch lacks a key.
     """
     cfg = model.config
-    require(batch, [OBS] + ([CONTEXT] if cfg.context else []), "g_loss")
+    needs = [OBS] + ([NEXT_OBS] if cfg.recon_weight > 0 else [])
+    require(batch, needs + ([CONTEXT] if cfg.context else []), "g_loss")
     context = batch[CONTEXT] if cfg.context else None
     o, o2, s, s2 = _imagine(model, batch[OBS].shape[0], context, generator)
     std = instance_noise_std(cfg, epoch)
@@ -459,14 +491,71 @@ def g_loss(model: CIGAN, batch: Batch, *, epoch: int = 0, generator: Rng = None)
     transition = (delta.abs().sum(1) + sigma.sum(1)).mean()
 
     weight = info_weight(cfg, epoch)
-    return {
-        "loss": gan + weight * info + cfg.transition_weight * transition,
+    loss = gan + weight * info + cfg.transition_weight * transition
+    out = {
         "gan": gan.detach(),
         "info": info.detach(),
         "q_nll": -log_q.mean().detach(),
         "transition": transition.detach(),
         "info_weight": torch.tensor(weight),
     }
+    if cfg.recon_weight > 0:
+        recon = reconstruction_l1(model, batch, generator)
+        loss = loss + cfg.recon_weight * recon
+        out["recon"] = recon.detach()
+    return {"loss": loss, **out}
+
+
+SCENE_MOMENTUM = 0.01
+"""Weight of each training batch's median in the running scene image."""
+FOREGROUND_THRESHOLD = 0.2
+"""A pixel is foreground when it differs from the scene by more than this, summed over C."""
+
+
+def foreground_l1(pred: Tensor, target: Tensor, scene: Tensor | None) -> Tensor:
+    """Per-image L1 per channel: (N, C, 64, 64) x 2 [, (1, C, 64, 64)] -> (N,).
+
+    Without a scene, the plain pixel mean. With one, the mean of two means: over the pixels
+    where ``target`` differs from ``scene`` (the objects) and over the others (the static
+    scene), so that a small object counts as much as the table it stands on.
+    """
+    err = (pred - target).abs().sum(1)  # (N, 64, 64), summed over channels
+    c = target.shape[1]
+    if scene is None:
+        return err.mean(dim=(1, 2)) / c
+    fg = ((target - scene).abs().sum(1) > FOREGROUND_THRESHOLD).to(err.dtype)  # (N, 64, 64)
+    bg = 1.0 - fg
+    n_fg, n_bg = fg.sum(dim=(1, 2)), bg.sum(dim=(1, 2))  # (N,) each
+    fg_mean = (err * fg).sum(dim=(1, 2)) / n_fg.clamp(min=1.0)
+    bg_mean = (err * bg).sum(dim=(1, 2)) / n_bg.clamp(min=1.0)
+    has_fg, has_bg = (n_fg > 0).to(err.dtype), (n_bg > 0).to(err.dtype)  # an empty part drops
+    return (has_fg * fg_mean + has_bg * bg_mean) / ((has_fg + has_bg) * c)
+
+
+def reconstruction_l1(model: CIGAN, batch: Batch, generator: Rng = None) -> Tensor:
+    """L1 between real pairs and G(z, Q(o), Q(o')) with fresh z (``foreground_l1``): a scalar.
+
+    Gradients reach G and Q (and the context encoder); D is not involved. With
+    ``recon_balance`` the scene is the batch's per-pixel median, and in train mode the
+    model's running scene image moves toward it.
+
+    Raises:
+        ModelError: the batch lacks ``obs``/``next_obs`` (or ``context`` in C3IGAN).
+    """
+    cfg = model.config
+    require(batch, [OBS, NEXT_OBS] + ([CONTEXT] if cfg.context else []), "reconstruction_l1")
+    real_o, real_o2 = batch[OBS], batch[NEXT_OBS]
+    context = batch[CONTEXT] if cfg.context else None
+    b = real_o.shape[0]
+    real = torch.cat([real_o, real_o2])  # (2B, C, 64, 64)
+    mean = model.posterior(real)[0]  # (2B, S)
+    o, o2 = model.generate(mean[:b], mean[b:], None, context, generator=generator)
+    scene = None
+    if cfg.recon_balance:
+        scene = real.detach().median(dim=0, keepdim=True).values  # (1, C, 64, 64)
+        if model.training and model.scene_image() is not None:
+            model.update_scene(scene)
+    return foreground_l1(torch.cat([o, o2]), real, scene).mean()
 
 
 def _imagine(

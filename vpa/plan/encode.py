@@ -6,7 +6,9 @@ in one batch: restart 0 is the posterior mean Q(s|o) (when ``init="q"``), the ot
 plus Gaussian jitter (or prior samples with ``init="prior"``). What is optimised is (s, z);
 the objective is the mean L1 between the target and both images of the "standing still" pair
 G(z, s, s) (a plan's start is the first image of a generated pair and its goal the second, so
-both must look like the target). The best restart over all iterations wins.
+both must look like the target); for a model trained with the balanced reconstruction it
+weighs object and scene pixels alike (``vpa.models.cigan.foreground_l1``). The best restart
+over all iterations wins.
 
 Shape legend: B images, R restarts, S latent size, Z noise size, C channels.
 """
@@ -22,7 +24,7 @@ import torch
 from torch import Tensor, nn
 
 from vpa.errors import PlanError
-from vpa.models.cigan import CIGAN
+from vpa.models.cigan import CIGAN, foreground_l1
 from vpa.plan.images import to_tensor, to_uint8
 
 ENCODE_INITS = ("q", "prior")
@@ -67,7 +69,8 @@ class Encoding:
     Attributes:
         latent: s, (S,) float32.
         noise: z of the best restart, (Z,) float32.
-        error: mean absolute pixel error of the reconstruction, in [0, 1] intensity units
+        error: the objective at the winner, in [0, 1] intensity units: the mean absolute
+            pixel error, or its foreground/background balance (see the module docstring)
             (0.01 ≈ 2.5 grey levels).
         q_error: the same for the posterior mean Q(s|o) alone (before optimisation); equals
             ``error``'s scale, so ``q_error - error`` is what the optimisation bought.
@@ -101,9 +104,14 @@ def no_param_grad(*modules: nn.Module | None) -> Iterator[None]:
 
 def _pixel_l1(model: CIGAN, s: Tensor, z: Tensor, target: Tensor,
               context: Tensor | None) -> tuple[Tensor, Tensor]:
-    """Per-row L1 of both images of G(z, s, s) against ``target``: (N,), and the first image."""
+    """Per-row L1 of both images of G(z, s, s) against ``target``: (N,), and the first image.
+
+    A model trained with the balanced reconstruction keeps a scene image; then the L1 weighs
+    object and scene pixels alike (``foreground_l1``), as in its training.
+    """
     o, o2 = model.generate(s, s, z, context)  # 2 x (N, C, 64, 64)
-    err = 0.5 * ((o - target).abs().mean(dim=(1, 2, 3)) + (o2 - target).abs().mean(dim=(1, 2, 3)))
+    scene = model.scene_image()
+    err = 0.5 * (foreground_l1(o, target, scene) + foreground_l1(o2, target, scene))
     return err, o
 
 
