@@ -247,6 +247,30 @@ def test_running_scene_only_with_balanced_reconstruction() -> None:
     assert "scene" in model.state_dict()
 
 
+def test_interp_fraction_starts_that_share_of_fakes_between_real_encodings() -> None:
+    from vpa.models.cigan import _imagine
+
+    model = make(interp_fraction=0.5).eval()
+    real = scene_with_blocks(8, 0)
+    with torch.no_grad():
+        _, _, s, _ = _imagine(model, 8, None, torch.Generator().manual_seed(0), real)
+        mean = model.posterior(real)[0]  # (8, S)
+    # Rows 0..3 lie on segments between two of the real frames' encodings: within their
+    # bounding box, and (debug preset, S = 4) far from the prior's typical norm of 2.
+    low, high = mean.min(0).values, mean.max(0).values
+    assert bool(((s[:4] >= low - 1e-6) & (s[:4] <= high + 1e-6)).all())
+    assert not bool(((s[4:] >= low) & (s[4:] <= high)).all())  # prior draws
+    off = make().eval()
+    with torch.no_grad():
+        _, _, s_off, _ = _imagine(off, 8, None, torch.Generator().manual_seed(0), real)
+        prior = off.sample_prior(8, generator=torch.Generator().manual_seed(0))
+    torch.testing.assert_close(s_off, prior)  # 0: every row from the prior, as before
+    out = g_loss(make(interp_fraction=0.5), batch_for(make()))
+    assert torch.isfinite(out["loss"])
+    with pytest.raises(ModelError, match="interp_fraction"):
+        CIGANConfig.preset("debug", interp_fraction=1.5)
+
+
 def test_recon_term_trains_g_and_q_to_reproduce_real_pairs() -> None:
     model = make(recon_weight=1.0, recon_balance=False)
     batch = {"obs": scene_with_blocks(B, 0), "next_obs": scene_with_blocks(B, 1)}

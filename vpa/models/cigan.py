@@ -217,6 +217,11 @@ class CIGANConfig(ConfigBase):
     """Weight of a reconstruction term on real pairs, |G(z, Q(o), Q(o')) - (o, o')|_1 (0 = the
     paper's CIGAN). Not in the paper: it makes G cover the recorded frames, so that encoding
     a real start or goal lands on an image of the object rather than an empty table."""
+    interp_fraction: float = 0.0
+    """Share of each generated batch whose s lies between the encodings Q(o) of two real
+    frames, at a uniform random point, instead of coming from the prior (0 = the paper).
+    Not in the paper: D then judges the states a linear plan between real frames passes
+    through, so G learns to draw the object there rather than fade it out."""
     recon_balance: bool = True
     """Average the reconstruction L1 over foreground and background pixels separately and
     weigh the two halves equally (``foreground_l1``). Foreground: pixels that differ from the
@@ -248,6 +253,8 @@ class CIGANConfig(ConfigBase):
         if not 0.5 < self.real_label <= 1.0:
             found.append(f"real_label must be in (0.5, 1], got {self.real_label}")
         weights = (self.info_weight_start, self.info_weight_step, self.info_weight_max)
+        if not 0.0 <= self.interp_fraction <= 1.0:
+            found.append(f"interp_fraction must be in [0, 1], got {self.interp_fraction}")
         if min(*weights, self.instance_noise_start, self.transition_weight,
                self.recon_weight) < 0:
             found.append("info weights, instance_noise_start, transition_weight and "
@@ -434,7 +441,7 @@ def d_loss(model: CIGAN, batch: Batch, *, epoch: int = 0, generator: Rng = None)
     real_o, real_o2 = batch[OBS], batch[NEXT_OBS]
     context = batch[CONTEXT] if cfg.context else None
     with torch.no_grad():
-        fake_o, fake_o2, _, _ = _imagine(model, real_o.shape[0], context, generator)
+        fake_o, fake_o2, _, _ = _imagine(model, real_o.shape[0], context, generator, real_o)
     std = instance_noise_std(cfg, epoch)
     real = model.discriminate(_noisy(real_o, std, generator), _noisy(real_o2, std, generator))
     fake = model.discriminate(_noisy(fake_o, std, generator), _noisy(fake_o2, std, generator))
@@ -472,7 +479,7 @@ def g_loss(model: CIGAN, batch: Batch, *, epoch: int = 0, generator: Rng = None)
     needs = [OBS] + ([NEXT_OBS] if cfg.recon_weight > 0 else [])
     require(batch, needs + ([CONTEXT] if cfg.context else []), "g_loss")
     context = batch[CONTEXT] if cfg.context else None
-    o, o2, s, s2 = _imagine(model, batch[OBS].shape[0], context, generator)
+    o, o2, s, s2 = _imagine(model, batch[OBS].shape[0], context, generator, batch[OBS])
     std = instance_noise_std(cfg, epoch)
     with frozen(model.discriminator):  # G's step must not leave gradients on D
         fake = model.discriminate(_noisy(o, std, generator), _noisy(o2, std, generator))
@@ -559,13 +566,30 @@ def reconstruction_l1(model: CIGAN, batch: Batch, generator: Rng = None) -> Tens
 
 
 def _imagine(
-    model: CIGAN, n: int, context: Tensor | None, generator: Rng
+    model: CIGAN, n: int, context: Tensor | None, generator: Rng, real: Tensor | None = None
 ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-    # s ~ P(s), s' ~ P(s'|s) reparametrised (the transition learns through G and Q).
+    # s ~ P(s), s' ~ P(s'|s) reparametrised (the transition learns through G and Q). With
+    # interp_fraction > 0, that share of the rows starts instead between the encodings of
+    # two real frames (see CIGANConfig.interp_fraction).
     s = model.sample_prior(n, generator=generator)  # (B, S)
+    m = round(model.config.interp_fraction * n) if real is not None else 0
+    if m > 0 and real is not None:
+        s = s.clone()
+        s[:m] = _between_real(model, real, m, generator)
     s2 = model.transition.rsample(s, 1, generator)[:, 0]  # (B, 1, S) -> (B, S)
     o, o2 = model.generate(s, s2, None, context, generator=generator)
     return o, o2, s, s2
+
+
+def _between_real(model: CIGAN, real: Tensor, m: int, generator: Rng) -> Tensor:
+    """m latents on the segments between Q's means of random pairs of real frames: (m, S)."""
+    with torch.no_grad():
+        mean = model.posterior(real)[0]  # (B, S)
+    b = real.shape[0]
+    i = torch.randint(b, (m,), generator=generator, device=real.device)
+    j = torch.randint(b, (m,), generator=generator, device=real.device)
+    w = torch.rand(m, 1, generator=generator, device=real.device)  # (m, 1) in [0, 1)
+    return mean[i] + w * (mean[j] - mean[i])
 
 
 def _noisy(x: Tensor, std: float, generator: Rng) -> Tensor:
