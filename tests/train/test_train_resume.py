@@ -131,3 +131,20 @@ def test_resume_compares_the_model_it_rebuilds_not_the_overrides(block_wall: Pat
                                model_overrides={"d_batchnorm": True, "width": width}),
                   progress=False)
     assert again.resumed_from_epoch == 1
+
+
+def test_resume_accepts_a_model_json_older_than_a_new_field(block_wall: Path,
+                                                           tmp_path: Path) -> None:
+    # A field added to the code after the run started (absent from its model.json) matches
+    # when the rebuilt model has the field's default, and differs when it does not.
+    run = tmp_path / "run"
+    train(debug_config("cigan", block_wall, run, epochs=1), progress=False)
+    path = run / "model.json"
+    saved = json.loads(path.read_text())
+    del saved["config"]["interp_fraction"]  # as a model.json written before the field
+    path.write_text(json.dumps(saved))
+    with pytest.raises(TrainError, match=r"\(interp_fraction; .*--set interp_fraction=0.0"):
+        train(debug_config("cigan", block_wall, run, epochs=2,
+                           model_overrides={"interp_fraction": 0.5}), progress=False)
+    again = train(debug_config("cigan", block_wall, run, epochs=2), progress=False)
+    assert again.resumed_from_epoch == 1

@@ -13,6 +13,8 @@ start, so a resumed run equals an uninterrupted one.
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import os
 import time
@@ -102,8 +104,14 @@ def _check_same_data(run: Path, data: TrainData) -> None:
                          "--out")
 
 
-def _check_same_model(run: Path, config: dict[str, Any]) -> None:
-    """A resumed run must rebuild the model it saved (a preset's defaults may have changed)."""
+def _check_same_model(run: Path, config: dict[str, Any],
+                      defaults: dict[str, Any] | None = None) -> None:
+    """A resumed run must rebuild the model it saved (a preset's defaults may have changed).
+
+    ``defaults``: the config class's field defaults. A field the saved model.json lacks was
+    added to the code after the run started; new fields default to the old behaviour, so
+    it matches when the rebuilt model has that default.
+    """
     path = run / "model.json"
     if not path.is_file():
         return
@@ -112,6 +120,8 @@ def _check_same_model(run: Path, config: dict[str, Any]) -> None:
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise TrainError(f"{path} is unreadable ({exc}); choose another --out") from exc
     mine = json.loads(json.dumps(config))  # as saved: tuples become lists
+    known = json.loads(json.dumps(defaults or {}))
+    saved = {**{k: v for k, v in known.items() if k in mine}, **saved}
     differ = sorted(k for k in set(saved) | set(mine) if saved.get(k) != mine.get(k))
     if differ:
         sets = " ".join(f"--set {k}={json.dumps(saved.get(k), separators=(',', ':'))}"
@@ -119,6 +129,19 @@ def _check_same_model(run: Path, config: dict[str, Any]) -> None:
         raise RunMismatchError(f"{run} holds a model built with other settings "
                                f"({', '.join(differ)}; the preset's defaults may have changed "
                                f"since): resume with {sets}, or choose another --out")
+
+
+def _field_defaults(config: Any) -> dict[str, Any]:
+    """Defaults of a config dataclass's fields (those that have one)."""
+    if not dataclasses.is_dataclass(config):
+        return {}
+    out = {}
+    for f in dataclasses.fields(config):
+        if f.default is not dataclasses.MISSING:
+            out[f.name] = f.default
+        elif f.default_factory is not dataclasses.MISSING:
+            out[f.name] = f.default_factory()
+    return out
 
 
 def train(cfg: TrainConfig, *, progress: bool = True, data: TrainData | None = None) -> Result:
@@ -166,7 +189,8 @@ def _train(cfg: TrainConfig, run: Path, resuming: bool, device: torch.device, pr
     last = run / checkpoint.CKPT_DIR / checkpoint.LAST
     if resuming:
         _check_same_data(run, data)
-        _check_same_model(run, job.model.config.to_dict())  # type: ignore[union-attr,operator]
+        model_config = job.model.config  # type: ignore[union-attr]
+        _check_same_model(run, model_config.to_dict(), _field_defaults(model_config))
     if resuming and last.is_file():
         payload = checkpoint.load(last, map_location=device)
         try:
