@@ -31,6 +31,12 @@ at batch 1, so batching cannot buy much there: at this size the speed-up stays n
 short of the 5x target. ``--threads 2`` while other jobs keep both cores busy
 oversubscribes them and slows the 128 one-pair calls several times over, which inflates
 the ratio; compare at 1 thread.
+
+The ``roofline`` line bounds what batching could buy: G's FLOPs per pair (counted with
+forward hooks) against this core's float32 matrix-product rate (a 1024² SGEMM, same run).
+The batched decode runs at 45–57% of that rate; even at 100% the speed-up over the
+unbatched calls would be 5.4–6.3×, so 5× needs the transposed convolutions at ~80–90% of
+SGEMM efficiency, which this CPU's kernels do not reach at these channel counts.
 """
 
 from __future__ import annotations
