@@ -14,7 +14,6 @@ start, so a resumed run equals an uninterrupted one.
 from __future__ import annotations
 
 import dataclasses
-
 import json
 import os
 import time
@@ -189,7 +188,7 @@ def _train(cfg: TrainConfig, run: Path, resuming: bool, device: torch.device, pr
     last = run / checkpoint.CKPT_DIR / checkpoint.LAST
     if resuming:
         _check_same_data(run, data)
-        model_config = job.model.config  # type: ignore[union-attr]
+        model_config: Any = job.model.config
         _check_same_model(run, model_config.to_dict(), _field_defaults(model_config))
     if resuming and last.is_file():
         payload = checkpoint.load(last, map_location=device)
