@@ -108,6 +108,23 @@ def test_vpa_replan_terminates(models: Models, tmp_path: Path) -> None:
     assert ep.topics[TOPIC_PLAN_IMAGE] == sum(range(2, 5)[::-1][: len(ids)])
 
 
+def test_final_approach_spends_the_steps_left_on_the_goal_image(models: Models,
+                                                                tmp_path: Path) -> None:
+    task = sample_task("block-wall", 11)
+    cfg = ActConfig(waypoints=3, steps_per_waypoint=2, max_steps=10, n_plan_samples=2,
+                    plan_options=FAST, stop_at_success=False, final_approach=True)
+    r = run_task(task, models, cfg, tmp_path)
+    ep = check_episode(r.path, max_steps=10, plans=True)
+    # 3 waypoints x 2 steps, then the 4 steps left toward the real goal: the budget ends it
+    assert r.steps == 10 and r.reason == "budget"
+    (event,) = [e for e in ep.events() if e.kind == "final_approach"]
+    assert event.step == 6 and event.detail["steps_left"] == 4
+    assert ep.facts.extra["act_config"]["final_approach"] is True
+    plain = run_task(task, models, ActConfig(**{**cfg.to_dict(), "final_approach": False}),
+                     tmp_path / "plain")
+    assert plain.steps == 6 and plain.reason == "goal"  # the paper's loop stops at the plan's end
+
+
 def test_inverse_only_stops_at_the_budget_or_success(models: Models, tmp_path: Path) -> None:
     r = run_task(sample_task("block-wall", 13), models,
                  ActConfig(method="inverse-only", max_steps=7), tmp_path)

@@ -49,6 +49,28 @@ def test_outcome_label() -> None:
     assert outcome_label("vpa", "auto", "astar", "rope-static") == ("vpa", -1)
     assert outcome_label("inverse-only", "auto", "astar", "rope-static") == ("inverse-only", -1)
     assert title("vpa+astar:hand") == "VPA [astar] (hand-selected)"
+    assert outcome_label("vpa", "index:2", "astar", "block-wall", True) == (
+        "vpa+astar+final:hand", 2)
+    assert outcome_label("vpa", "auto", "interpolate", "two-block", True) == ("vpa+final", -1)
+    assert outcome_label("inverse-only", "auto", "", "two-block", True) == ("inverse-only", -1)
+    assert title("vpa+astar+final:hand") == "VPA [astar] + final approach (hand-selected)"
+    assert title("vpa+final") == "VPA + final approach (autoselected plan)"
+
+
+def test_final_approach_methods() -> None:
+    from vpa.evaluate.run import EvalConfig, act_config_for
+
+    got = parse_methods("vpa+final,vpa+final:hand,vpa+final:first,vpa")
+    assert [(m.name, m.select, m.final) for m in got] == [
+        ("vpa+final", "auto", True), ("vpa+final:hand", "hand", True),
+        ("vpa+final:first", "first", True), ("vpa", "auto", False)]
+    with pytest.raises(SpecError, match=r"unknown method 'inverse-only\+final'"):
+        parse_methods("inverse-only+final")
+    cfg = EvalConfig(suite="two-block", methods=("vpa+final:hand",), out="x", cigan="c",
+                     inverse="i")
+    act = act_config_for("two-block", cfg, got[1], 3)
+    assert act.final_approach and act.select == "index:3"
+    assert not act_config_for("two-block", cfg, got[3], 0).final_approach
     assert title("batch-rl:image,real-r,2k") == "Batch RL (image, real r, 2k)"
 
 

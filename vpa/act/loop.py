@@ -7,7 +7,9 @@ replan from the new observation (``replan=True``; an interpolated replan keeps t
 horizon, so the plan shrinks by one waypoint per replan and the loop still ends). Stops at
 success (unless ``stop_at_success=False``), when the plan runs out (``goal``: its last
 waypoint, the goal image, was tracked), or at ``max_steps`` (``budget``); ``no_plan`` when
-the first plan cannot be made (a failed replan is logged and the current plan kept).
+the first plan cannot be made (a failed replan is logged and the current plan kept). With
+``final_approach=True`` (not in the paper) the steps left after the plan act toward the real
+goal image, as inverse-only does, and the run ends at success or the budget.
 
 Inverse-only (Nair et al.): u = M(o_t, o_goal) every step until success (if it stops there)
 or ``max_steps``.
@@ -64,6 +66,8 @@ class ActConfig:
         stop_at_success: stop as soon as the state is within the success threshold (True), or
             run on to the end of the plan / the budget, so that the final distance measures
             how close the method gets (the paper's L2 column).
+        final_approach: VPA only: once the plan is tracked, spend the steps left acting
+            toward the real goal image (False: stop at the plan's end, as the paper).
     """
 
     method: str = "vpa"
@@ -77,6 +81,7 @@ class ActConfig:
     waypoints: int = 16
     plan_options: dict[str, Any] = field(default_factory=dict)
     stop_at_success: bool = True
+    final_approach: bool = False
 
     def __post_init__(self) -> None:
         problems = []
@@ -88,7 +93,7 @@ class ActConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 problems.append(f"{name} must be an int >= 1, got {value!r}")
-        for name in ("replan", "stop_at_success"):
+        for name in ("replan", "stop_at_success", "final_approach"):
             if not isinstance(getattr(self, name), bool):
                 problems.append(f"{name} must be true or false, got {getattr(self, name)!r}")
         sel = check_select(self.select)
@@ -309,4 +314,7 @@ def _track_plans(run: _Run, models: Models, cfg: ActConfig, controller: InverseC
             fresh = make_plan(len(targets))
             if fresh is not None:
                 targets = list(fresh.plan.images[1:])
+    if cfg.final_approach:
+        run.log.event(run.step, "final_approach", {"steps_left": cfg.max_steps - run.step})
+        return _track_goal(run, controller, goal_image)
     return "goal"

@@ -152,7 +152,8 @@ def read_outcome(path: str | Path, *, plausibility: PlausibilityConfig = DEFAULT
     select = str(cfg.get("select", "")) if isinstance(cfg, dict) else ""
     planner = str(cfg.get("planner", "")) if isinstance(cfg, dict) else ""
     domain = str(task.get("domain", facts.domain))
-    label, candidate = outcome_label(method, select, planner, domain)
+    approach = bool(cfg.get("final_approach", False)) if isinstance(cfg, dict) else False
+    label, candidate = outcome_label(method, select, planner, domain, approach)
 
     events = reader.events()
     done = next((e for e in reversed(events) if e.kind == EVENT_DONE), None)

@@ -6,12 +6,15 @@ Methods ``vpa eval --methods`` accepts (comma-separated; a batch-RL name keeps i
 - ``vpa:hand``: hand-selected: every one of N candidate plans executed (``select = index:K``,
   K < N) and the best by the true outcome kept (the paper's "hand-selected" plan);
 - ``vpa:first``: the VPA loop on the first candidate plan;
+- ``vpa+final``, ``vpa+final:hand``, ``vpa+final:first``: the same, then the steps left after
+  the plan act toward the real goal image (``ActConfig.final_approach``; not in the paper);
 - ``inverse-only``: the inverse model on the goal image, no plan (the paper's baseline);
 - ``batch-rl:STATE,REWARD,COUNT``: fitted Q-iteration (:mod:`vpa.act.batch_rl`), e.g.
   ``batch-rl:positions,real-r,2k``; ``batch-rl`` alone is the six rows of Table I.
 
 A row's label is read back from each episode (:func:`outcome_label`): the logged method, the
-selection rule, and the planner when it is not the domain's default (``vpa+astar``).
+selection rule, the planner when it is not the domain's default (``vpa+astar``), and the final
+approach (``vpa+final``, ``vpa+astar+final:hand``).
 """
 
 from __future__ import annotations
@@ -24,6 +27,8 @@ from vpa.errors import SpecError
 VPA = "vpa"
 VPA_HAND = "vpa:hand"
 VPA_FIRST = "vpa:first"
+FINAL = "final"
+"""The label part of the final approach: ``vpa+final``, ``vpa+final:hand``."""
 INVERSE_ONLY = "inverse-only"
 BATCH_RL = "batch-rl"
 PLAIN_METHODS = (VPA, VPA_HAND, VPA_FIRST, INVERSE_ONLY)
@@ -47,11 +52,13 @@ class Method:
         name: the canonical name (also the row label of its executions).
         kind: ``vpa``, ``inverse-only`` or ``batch-rl``.
         select: for ``vpa``: ``auto``, ``first`` or ``hand``; '' otherwise.
+        final: for ``vpa``: act toward the real goal image once the plan is tracked.
     """
 
     name: str
     kind: str
     select: str = ""
+    final: bool = False
 
     @property
     def is_batch_rl(self) -> bool:
@@ -82,6 +89,10 @@ def parse_method(text: str) -> list[Method]:
     from vpa.act.batch_rl import PAPER_VARIANTS, BatchRLVariant
 
     name = text.strip()
+    head, sep, tail = name.partition(":")
+    if head == f"{VPA}+{FINAL}" and name.replace(f"+{FINAL}", "", 1) in (VPA, VPA_HAND, VPA_FIRST):
+        (plain,) = parse_method(name.replace(f"+{FINAL}", "", 1))
+        return [Method(f"{head}{sep}{tail}", VPA, plain.select, final=True)]
     if name == VPA:
         return [Method(VPA, VPA, "auto")]
     if name == VPA_HAND:
@@ -94,7 +105,8 @@ def parse_method(text: str) -> list[Method]:
         return [Method(v.name, BATCH_RL) for v in PAPER_VARIANTS]
     if name.startswith(f"{BATCH_RL}:"):
         return [Method(BatchRLVariant.parse(name).name, BATCH_RL)]
-    raise SpecError(f"unknown method {name!r}; methods are {list(PLAIN_METHODS)} and "
+    raise SpecError(f"unknown method {name!r}; methods are {list(PLAIN_METHODS)} (a vpa one "
+                    f"with +{FINAL}, e.g. vpa+{FINAL}:hand, for the final approach) and "
                     f"'{BATCH_RL}:STATE,REWARD,COUNT' (e.g. {BATCH_RL}:positions,real-r,2k) or "
                     f"'{BATCH_RL}' for the six rows of Table I")
 
@@ -117,7 +129,8 @@ def parse_methods(texts: str | list[str] | tuple[str, ...]) -> list[Method]:
     return out
 
 
-def outcome_label(method: str, select: str, planner: str, domain: str) -> tuple[str, int]:
+def outcome_label(method: str, select: str, planner: str, domain: str,
+                  final: bool = False) -> tuple[str, int]:
     """(row label, hand-selection candidate K or -1) of a logged execution.
 
     Args:
@@ -125,6 +138,7 @@ def outcome_label(method: str, select: str, planner: str, domain: str) -> tuple[
         select: the act config's selection rule.
         planner: the act config's planner.
         domain: the task's domain.
+        final: the act config's ``final_approach``.
     """
     if method != VPA:
         return method, -1
@@ -136,10 +150,12 @@ def outcome_label(method: str, select: str, planner: str, domain: str) -> tuple[
     else:
         base = VPA
     default = DEFAULT_PLANNER.get(domain, "")
+    head, sep, tail = base.partition(":")
     if planner and default and planner != default:
-        head, sep, tail = base.partition(":")
-        base = f"{head}+{planner}{sep}{tail}"
-    return base, candidate
+        head += f"+{planner}"
+    if final:
+        head += f"+{FINAL}"
+    return f"{head}{sep}{tail}", candidate
 
 
 def title(label: str) -> str:
@@ -152,11 +168,11 @@ def title(label: str) -> str:
         except SpecError:
             return label
     head, _, select = label.partition(":")
-    base, _, planner = head.partition("+")
+    base, *parts = head.split("+")
     names = {VPA: "VPA", INVERSE_ONLY: "Inverse model only"}
     out = names.get(base, base)
-    if planner:
-        out += f" [{planner}]"
+    for part in parts:
+        out += " + final approach" if part == FINAL else f" [{part}]"
     if select == "hand":
         out += " (hand-selected)"
     elif select == "first":

@@ -196,6 +196,8 @@ def act_config_for(domain: str, cfg: EvalConfig, method: Method, candidate: int)
     values["seed"] = cfg.seed
     if method.kind == VPA:
         values["select"] = f"index:{candidate}" if method.select == "hand" else method.select
+        if method.final:
+            values["final_approach"] = True
     return ActConfig.from_dict(values)
 
 
