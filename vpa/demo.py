@@ -124,8 +124,10 @@ def run_demo(cfg: DemoConfig) -> dict[str, Any]:
     # as extra negatives (--cigan) teach it to reject everything generated: it scored the
     # planner's pairs ~0.0002, so A* pruning at 0.5 cut every expansion (session 2 note).
     classifier = _train("classifier", cfg, cfg.epochs_classifier, max_steps_per_epoch=150)
-    _say(f"evaluating vpa and inverse-only on {cfg.tasks} block-wall tasks")
-    result = evaluate(EvalConfig(suite="block-wall", methods=("vpa", "inverse-only"),
+    # vpa+final: the same plans, then the steps left act toward the real goal image (not in
+    # the paper; two-block 24% -> 50% with the 12k-step models, session 3 note).
+    _say(f"evaluating vpa, vpa+final and inverse-only on {cfg.tasks} block-wall tasks")
+    result = evaluate(EvalConfig(suite="block-wall", methods=("vpa", "vpa+final", "inverse-only"),
                                  out=str(runs / "eval"), cigan=str(cigan), inverse=str(inverse),
                                  classifier=str(classifier), tasks=cfg.tasks, seed=cfg.seed,
                                  threads=cfg.threads))
