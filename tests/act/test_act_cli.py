@@ -55,6 +55,13 @@ def test_act_executes_a_reviewed_plan(kit: Kit, tmp_path: Path,
     # the execution starts where the plan starts and tracks the reviewed plan's images
     assert (src.frames()[1][0] == run.frames()[1][0]).all()
     assert (src.frames("/plan/image")[1] == run.frames("/plan/image")[1]).all()
+    # --final-approach: the steps left after the reviewed plan go to the real goal image
+    assert main(["act", "--domain", "block-wall", "--plan", str(plan), "--model",
+                 f",{kit.inverse}", "--out", str(tmp_path / "act-final"), "--max-steps", "7",
+                 "--final-approach", "--json"]) == 0
+    (r,) = json.loads(capsys.readouterr().out)["results"]
+    assert r["reason"] == "success" or (r["steps"] == 7 and r["reason"] == "budget")
+    assert EpisodeReader(r["path"]).facts.extra["act_config"]["final_approach"] is True
     image_plan = tmp_path / "img.mcap"
     png = tmp_path / "start.png"
     import cv2

@@ -35,6 +35,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--waypoints", type=int, default=16, help="interpolation: transitions")
     p.add_argument("--steps-per-waypoint", type=int, default=1)
     p.add_argument("--replan", action="store_true", help="replan from every new observation")
+    p.add_argument("--final-approach", action="store_true",
+                   help="after the plan, spend the steps left on the real goal image "
+                        "(not in the paper)")
     p.add_argument("--max-steps", type=int, default=100, help="step budget")
     p.add_argument("--samples", type=int, default=8, help="candidate plans per planning call")
     p.add_argument("--select", default="auto", help="auto | first | index:K")
@@ -105,7 +108,8 @@ def run(args: argparse.Namespace) -> int:
                          " or --inverse RUN")
     cfg = ActConfig(method=args.method, planner=args.planner,
                     steps_per_waypoint=args.steps_per_waypoint, replan=args.replan,
-                    max_steps=args.max_steps, n_plan_samples=args.samples, select=args.select,
+                    final_approach=args.final_approach, max_steps=args.max_steps,
+                    n_plan_samples=args.samples, select=args.select,
                     seed=args.plan_seed, waypoints=args.waypoints,
                     plan_options=parse_sets(args.set))
     tasks, plan_file = _tasks(args)
