@@ -324,3 +324,9 @@ def test_state_dict_round_trip_gives_identical_outputs() -> None:
 def test_config_validation_reports_every_problem() -> None:
     with pytest.raises(ModelError, match=r"s_dim must be >= 1.*z_dim must be >= 0"):
         CIGANConfig.preset("debug", s_dim=0, z_dim=-1)
+
+
+@pytest.mark.parametrize("bad", [-1.0, float("nan")])
+def test_a_negative_or_nan_loss_weight_is_refused(bad: float) -> None:
+    with pytest.raises(ModelError, match="recon_weight must be >= 0"):
+        CIGANConfig.preset("debug", recon_weight=bad)

@@ -20,7 +20,7 @@ approach (``vpa+final``, ``vpa+astar+final:hand``).
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from vpa.errors import SpecError
 
@@ -89,10 +89,9 @@ def parse_method(text: str) -> list[Method]:
     from vpa.act.batch_rl import PAPER_VARIANTS, BatchRLVariant
 
     name = text.strip()
-    head, sep, tail = name.partition(":")
-    if head == f"{VPA}+{FINAL}" and name.replace(f"+{FINAL}", "", 1) in (VPA, VPA_HAND, VPA_FIRST):
-        (plain,) = parse_method(name.replace(f"+{FINAL}", "", 1))
-        return [Method(f"{head}{sep}{tail}", VPA, plain.select, final=True)]
+    plain = name.replace(f"+{FINAL}", "", 1)  # vpa+final[:hand|:first] -> vpa[:hand|:first]
+    if name.startswith(f"{VPA}+{FINAL}") and plain in (VPA, VPA_HAND, VPA_FIRST):
+        return [replace(m, name=name, final=True) for m in parse_method(plain)]
     if name == VPA:
         return [Method(VPA, VPA, "auto")]
     if name == VPA_HAND:

@@ -255,8 +255,8 @@ class CIGANConfig(ConfigBase):
         weights = (self.info_weight_start, self.info_weight_step, self.info_weight_max)
         if not 0.0 <= self.interp_fraction <= 1.0:
             found.append(f"interp_fraction must be in [0, 1], got {self.interp_fraction}")
-        if min(*weights, self.instance_noise_start, self.transition_weight,
-               self.recon_weight) < 0:
+        nonneg = (*weights, self.instance_noise_start, self.transition_weight, self.recon_weight)
+        if not all(w >= 0 for w in nonneg):  # also refuses NaN
             found.append("info weights, instance_noise_start, transition_weight and "
                          "recon_weight must be >= 0")
         return found
@@ -577,8 +577,7 @@ def _imagine(
     s = model.sample_prior(n, generator=generator)  # (B, S)
     m = round(model.config.interp_fraction * n) if real is not None else 0
     if m > 0 and real is not None:
-        s = s.clone()
-        s[:m] = _between_real(model, real, m, generator)
+        s[:m] = _between_real(model, real, m, generator)  # s is a fresh draw: write in place
     s2 = model.transition.rsample(s, 1, generator)[:, 0]  # (B, 1, S) -> (B, S)
     o, o2 = model.generate(s, s2, None, context, generator=generator)
     return o, o2, s, s2

@@ -13,7 +13,7 @@ start, so a resumed run equals an uninterrupted one.
 
 from __future__ import annotations
 
-import dataclasses
+import contextlib
 import json
 import os
 import time
@@ -25,7 +25,8 @@ import numpy as np
 import torch
 
 from vpa import __version__
-from vpa.errors import RunMismatchError, TrainError, VpaError
+from vpa.errors import ModelError, RunMismatchError, TrainError, VpaError
+from vpa.models.common import ConfigBase
 from vpa.train import artifacts, checkpoint
 from vpa.train.config import TrainConfig
 from vpa.train.data import TrainData, load_train_data
@@ -103,13 +104,12 @@ def _check_same_data(run: Path, data: TrainData) -> None:
                          "--out")
 
 
-def _check_same_model(run: Path, config: dict[str, Any],
-                      defaults: dict[str, Any] | None = None) -> None:
+def _check_same_model(run: Path, config: ConfigBase) -> None:
     """A resumed run must rebuild the model it saved (a preset's defaults may have changed).
 
-    ``defaults``: the config class's field defaults. A field the saved model.json lacks was
-    added to the code after the run started; new fields default to the old behaviour, so
-    it matches when the rebuilt model has that default.
+    The saved config is read back with ``from_dict``, so a field the saved model.json lacks
+    (added to the code after the run started; new fields default to the old behaviour)
+    takes its default and matches when the rebuilt model has that default.
     """
     path = run / "model.json"
     if not path.is_file():
@@ -118,9 +118,9 @@ def _check_same_model(run: Path, config: dict[str, Any],
         saved = json.loads(path.read_text())["config"]
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise TrainError(f"{path} is unreadable ({exc}); choose another --out") from exc
-    mine = json.loads(json.dumps(config))  # as saved: tuples become lists
-    known = json.loads(json.dumps(defaults or {}))
-    saved = {**{k: v for k, v in known.items() if k in mine}, **saved}
+    with contextlib.suppress(ModelError, TypeError):  # a field since removed: compare as is
+        saved = json.loads(json.dumps(type(config).from_dict(saved).to_dict()))
+    mine = json.loads(json.dumps(config.to_dict()))  # as saved: tuples become lists
     differ = sorted(k for k in set(saved) | set(mine) if saved.get(k) != mine.get(k))
     if differ:
         sets = " ".join(f"--set {k}={json.dumps(saved.get(k), separators=(',', ':'))}"
@@ -128,19 +128,6 @@ def _check_same_model(run: Path, config: dict[str, Any],
         raise RunMismatchError(f"{run} holds a model built with other settings "
                                f"({', '.join(differ)}; the preset's defaults may have changed "
                                f"since): resume with {sets}, or choose another --out")
-
-
-def _field_defaults(config: Any) -> dict[str, Any]:
-    """Defaults of a config dataclass's fields (those that have one)."""
-    if not dataclasses.is_dataclass(config):
-        return {}
-    out = {}
-    for f in dataclasses.fields(config):
-        if f.default is not dataclasses.MISSING:
-            out[f.name] = f.default
-        elif f.default_factory is not dataclasses.MISSING:
-            out[f.name] = f.default_factory()
-    return out
 
 
 def train(cfg: TrainConfig, *, progress: bool = True, data: TrainData | None = None) -> Result:
@@ -188,8 +175,7 @@ def _train(cfg: TrainConfig, run: Path, resuming: bool, device: torch.device, pr
     last = run / checkpoint.CKPT_DIR / checkpoint.LAST
     if resuming:
         _check_same_data(run, data)
-        model_config: Any = job.model.config
-        _check_same_model(run, model_config.to_dict(), _field_defaults(model_config))
+        _check_same_model(run, job.model.config)  # type: ignore[arg-type]
     if resuming and last.is_file():
         payload = checkpoint.load(last, map_location=device)
         try:
