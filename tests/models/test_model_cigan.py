@@ -18,6 +18,7 @@ from vpa.models.cigan import (
     g_loss,
     info_weight,
     instance_noise_std,
+    recalibrate_batchnorm,
     reconstruction_l1,
 )
 
@@ -330,3 +331,42 @@ def test_config_validation_reports_every_problem() -> None:
 def test_a_negative_or_nan_loss_weight_is_refused(bad: float) -> None:
     with pytest.raises(ModelError, match="recon_weight must be >= 0"):
         CIGANConfig.preset("debug", recon_weight=bad)
+
+
+@pytest.mark.parametrize("mode", ["blocks", "c3igan"])
+def test_recalibrated_eval_mode_matches_the_batch_statistics_of_real_data(mode: str) -> None:
+    model = make(**MODES[mode])
+    batch = batch_for(model)
+    bns = [m for m in model.modules() if isinstance(m, torch.nn.BatchNorm2d | torch.nn.BatchNorm1d)]
+    assert bns
+    with torch.no_grad():
+        for m in bns:  # statistics from somewhere else entirely, as after training on priors
+            m.running_mean.fill_(5.0)
+            m.running_var.fill_(9.0)
+        model.train()  # Q with batch statistics, G on Q's batch-statistics means
+        obs = torch.cat([batch["obs"], batch["next_obs"]])
+        q_batch = model.posterior(obs)[0]
+        model.eval()
+        q_stale = model.encode_q(obs)
+    scale = float(q_batch.abs().max())
+    assert not torch.allclose(q_stale, q_batch, atol=0.5 * scale)
+    pairs = recalibrate_batchnorm(model, [batch])
+    assert pairs == B and not model.training
+    assert all(m.momentum == 0.1 for m in bns)  # restored
+    with torch.no_grad():
+        q_eval = model.encode_q(obs)
+    # cumulative statistics of one batch are that batch's (up to the unbiased variance,
+    # n/(n-1) with n = 12 rows where a layer has 1×1 maps)
+    assert torch.allclose(q_eval, q_batch, atol=0.1 * scale)
+
+
+def test_recalibration_leaves_the_weights_and_d_alone_and_names_a_missing_key() -> None:
+    model = make()
+    batch = batch_for(model)
+    weights = {k: v.clone() for k, v in model.state_dict().items()
+               if "running" not in k and "num_batches" not in k}
+    recalibrate_batchnorm(model, [batch, batch])
+    after = model.state_dict()
+    assert all(torch.equal(v, after[k]) for k, v in weights.items())
+    with pytest.raises(ModelError, match="next_obs"):
+        recalibrate_batchnorm(model, [{"obs": batch["obs"]}])

@@ -7,6 +7,7 @@ issue asks for, ``samples`` a picture to look at.
 
 from __future__ import annotations
 
+import itertools
 from abc import ABC, abstractmethod
 from collections.abc import Iterator
 from typing import Any
@@ -126,6 +127,10 @@ def grid(rows: list[np.ndarray], pad: int = 2) -> np.ndarray:
 
 
 # --- CIGAN / C3IGAN --------------------------------------------------------------------------
+RECALIBRATION_BATCHES = 16
+"""Training batches whose real frames set G's and Q's BatchNorm statistics after each epoch."""
+
+
 class CiganJob(Job):
     """Causal InfoGAN on observation pairs from every stream."""
 
@@ -184,7 +189,10 @@ class CiganJob(Job):
         """Q(s|o) round trip: |s − Q(G(s))| on prior samples, and Q on real held-out pairs."""
         m = self.model
         assert isinstance(m, cigan_mod.CIGAN)
-        m.eval()
+        # Eval mode (planning, the figures below, the checkpoint saved next) needs running
+        # statistics taken where planning decodes: see cigan.recalibrate_batchnorm.
+        recal = itertools.islice(self.batches("train", epoch), RECALIBRATION_BATCHES)
+        cigan_mod.recalibrate_batchnorm(m, recal, generator=gen)
         errs, real_steps = [], []
         for batch in self.batches("val", epoch):
             n = batch[OBS].shape[0]
