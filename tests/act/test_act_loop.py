@@ -21,7 +21,7 @@ from vpa.constants import (
     TOPIC_PLAN_SCORE,
     TOPIC_STATE,
 )
-from vpa.errors import LogWriteError, ModelError, SpecError
+from vpa.errors import LogWriteError, ModelError, PlanError, SpecError
 from vpa.log import EpisodeReader
 from vpa.models.registry import make_model
 from vpa.plan.images import to_tensor
@@ -196,3 +196,19 @@ def test_execution_log_refuses_to_end_without_done(tmp_path: Path) -> None:
             state_names=("x", "y"), image_shape=(64, 64, 3), method="test") as log:
         log.observe(0, np.zeros((64, 64, 3), np.uint8), np.zeros(2), distance=1.0)
     assert not (tmp_path / "x.mcap").exists() and (tmp_path / "x.mcap.partial").exists()
+
+
+def test_graph_planner_builds_its_graph_once_from_the_cigans_dataset(
+        models: Models, kit: Kit, tmp_path: Path) -> None:
+    cfg = ActConfig(planner="graph", waypoints=4, steps_per_waypoint=1, max_steps=20,
+                    n_plan_samples=2)
+    r = run_task(sample_task("block-wall", 11), models, cfg, tmp_path / "a")
+    ep = check_episode(r.path, max_steps=20, plans=True)
+    assert r.plans == 1 and 2 <= ep.topics[TOPIC_PLAN_IMAGE] <= 5
+    graph = models.latent_graph(cfg.plan_config.graph)
+    assert graph.num_nodes == len(np.load(kit.dataset / "index" / "frames.npy", mmap_mode="r"))
+    run_task(sample_task("block-wall", 12), models, cfg, tmp_path / "b")
+    assert models.latent_graph(cfg.plan_config.graph) is graph  # built once per config
+    bare = Models(cigan=models.cigan, inverse=models.inverse)  # no provenance: no dataset
+    with pytest.raises(PlanError, match="records no dataset"):
+        run_task(sample_task("block-wall", 13), bare, cfg, tmp_path / "c")

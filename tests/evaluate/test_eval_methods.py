@@ -77,3 +77,24 @@ def test_final_approach_methods() -> None:
 def test_variant_parse_names_what_it_did_not_understand() -> None:
     with pytest.raises(SpecError, match=r"did not understand \['lots'\]"):
         BatchRLVariant.parse("batch-rl:positions,real-r,lots")
+
+
+def test_planner_methods() -> None:
+    from vpa.evaluate.run import EvalConfig, act_config_for
+
+    got = parse_methods("vpa+graph,vpa+graph+final:hand,vpa+astar:first")
+    assert [(m.name, m.planner, m.select, m.final) for m in got] == [
+        ("vpa+graph", "graph", "auto", False), ("vpa+graph+final:hand", "graph", "hand", True),
+        ("vpa+astar:first", "astar", "first", False)]
+    for bad in ("vpa+final+graph", "vpa+graph+astar", "vpa+dijkstra", "inverse-only+graph"):
+        with pytest.raises(SpecError, match="unknown method"):
+            parse_methods(bad)
+    cfg = EvalConfig(suite="block-wall", methods=("vpa+graph",), out="x", cigan="c",
+                     inverse="i")
+    act = act_config_for("block-wall", cfg, got[1], 2)
+    assert act.planner == "graph" and act.final_approach and act.select == "index:2"
+    assert act_config_for("block-wall", cfg, parse_methods("vpa")[0], 0).planner == "interpolate"
+    # the row label read back from an episode is the method's name
+    assert outcome_label("vpa", "index:2", "graph", "block-wall", True) == (
+        "vpa+graph+final:hand", 2)
+    assert title("vpa+graph+final") == "VPA [graph] + final approach (autoselected plan)"

@@ -52,7 +52,8 @@ class ActConfig:
 
     Attributes:
         method: ``vpa`` (plan, then track the plan) or ``inverse-only`` (track the goal).
-        planner: ``interpolate`` or ``astar``.
+        planner: ``interpolate``, ``astar`` or ``graph`` (A* over the encodings of the
+            CIGAN's recorded frames; ours, :mod:`vpa.plan.graph`).
         steps_per_waypoint: inverse-model steps toward each waypoint.
         replan: replan from each new observation (True) or advance on the plan (False).
         max_steps: step budget (actions).
@@ -274,8 +275,10 @@ def _track_plans(run: _Run, models: Models, cfg: ActConfig, controller: InverseC
     """VPA: plan, track waypoint by waypoint, advance or replan; returns the stop reason."""
     planner = None
     if models.cigan is not None:
-        planner = Planner(models.cigan, cfg.plan_config, classifier=models.classifier,
-                          domain=domain)
+        plan_cfg = cfg.plan_config
+        graph = models.latent_graph(plan_cfg.graph) if plan_cfg.planner == "graph" else None
+        planner = Planner(models.cigan, plan_cfg, classifier=models.classifier,
+                          domain=domain, graph=graph)
     goal_enc = None if given is None else given.goal
 
     def make_plan(horizon: int) -> PlanResult | None:

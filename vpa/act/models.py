@@ -19,6 +19,7 @@ from vpa.errors import ModelError
 from vpa.models.cigan import CIGAN
 from vpa.models.classifier import TransitionClassifier
 from vpa.models.inverse import InverseModel
+from vpa.plan.graph import GraphConfig, LatentGraph, graph_for_run
 
 ROLES = ("cigan", "inverse", "classifier")
 _PROVENANCE = "provenance.json"
@@ -70,6 +71,7 @@ class Models:
     classifier: TransitionClassifier | None = None
     provenance: dict[str, dict[str, Any]] = field(default_factory=dict)
     device: str = "cpu"
+    _graphs: dict[tuple[Any, ...], LatentGraph] = field(default_factory=dict, repr=False)
 
     @classmethod
     def load(cls, cigan: str | None, inverse: str, classifier: str | None = None,
@@ -112,6 +114,24 @@ class Models:
         if len(set(chans.values())) > 1:
             raise ModelError(f"the models read different image channels {chans}; use models "
                              "trained on one domain")
+
+    def latent_graph(self, config: GraphConfig) -> LatentGraph:
+        """The graph planner's encoded frames, built on first use and kept (one per config).
+
+        The frames are ``config.dataset``'s, or else the CIGAN's training dataset, read from
+        its run's provenance.
+
+        Raises:
+            ModelError: no CIGAN.
+            PlanError: no dataset recorded or given.
+            DatasetError: the dataset is missing or its index is stale.
+        """
+        cigan = self.require_cigan("the graph planner")
+        key = config.key()
+        if key not in self._graphs:
+            trained_on = self.provenance.get("cigan", {}).get("dataset", "")
+            self._graphs[key] = graph_for_run(cigan, config, trained_on)
+        return self._graphs[key]
 
     def require_cigan(self, why: str) -> CIGAN:
         """The CIGAN, or ModelError saying why it is needed."""

@@ -31,7 +31,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, type=Path, help="folder of the execution episodes")
     p.add_argument("--env-param", action="append", default=[], metavar="KEY=VALUE",
                    help="make_env parameter for --seed tasks, e.g. --env-param wall=random")
-    p.add_argument("--planner", default="interpolate", help="interpolate | astar")
+    p.add_argument("--planner", default="interpolate",
+                   help="interpolate | astar | graph (A* over the CIGAN's encoded training "
+                        "frames; ours)")
     p.add_argument("--waypoints", type=int, default=16, help="interpolation: transitions")
     p.add_argument("--steps-per-waypoint", type=int, default=1)
     p.add_argument("--replan", action="store_true", help="replan from every new observation")

@@ -66,7 +66,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="the plan file to write, NAME.mcap")
     p.add_argument("--domain", default="", help="domain name (default: the start episode's "
                    "or the CIGAN's training domain)")
-    p.add_argument("--planner", default="interpolate", help="interpolate | astar")
+    p.add_argument("--planner", default="interpolate",
+                   help="interpolate | astar | graph (A* over the CIGAN's encoded training "
+                        "frames; ours)")
     p.add_argument("--waypoints", type=int, default=16, help="interpolation: transitions")
     p.add_argument("--samples", type=int, default=8, help="candidate plans (noise samples)")
     p.add_argument("--select", default="auto", help="auto | first | index:K")
@@ -113,7 +115,12 @@ def run(args: argparse.Namespace) -> int:
     domain = args.domain or start.domain or goal.domain or prov["cigan"].get("domain", "")
     if start.domain and args.domain and start.domain != args.domain:
         raise PlanError(f"--domain {args.domain} but the start episode is {start.domain}")
-    planner = Planner(cigan, config, classifier=classifier, domain=domain)
+    graph = None
+    if config.planner == "graph":
+        from vpa.plan.graph import graph_for_run
+
+        graph = graph_for_run(cigan, config.graph, prov["cigan"].get("dataset", ""))
+    planner = Planner(cigan, config, classifier=classifier, domain=domain, graph=graph)
     result = planner.plan(start.image, goal.image, context=context)
     ctx_used = context if cigan.config.context else None
     path = write_plan_file(args.out, result, config, start=start, goal=goal, context=ctx_used,

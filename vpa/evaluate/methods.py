@@ -8,6 +8,9 @@ Methods ``vpa eval --methods`` accepts (comma-separated; a batch-RL name keeps i
 - ``vpa:first``: the VPA loop on the first candidate plan;
 - ``vpa+final``, ``vpa+final:hand``, ``vpa+final:first``: the same, then the steps left after
   the plan act toward the real goal image (``ActConfig.final_approach``; not in the paper);
+- ``vpa+PLANNER[+final][:hand|:first]``: a VPA method with another planner than the domain's
+  (``vpa+graph``, ``vpa+graph+final``, ``vpa+astar:hand``; planners in
+  :data:`vpa.plan.planner.PLANNERS`, ``graph`` is ours);
 - ``inverse-only``: the inverse model on the goal image, no plan (the paper's baseline);
 - ``batch-rl:STATE,REWARD,COUNT``: fitted Q-iteration (:mod:`vpa.act.batch_rl`), e.g.
   ``batch-rl:positions,real-r,2k``; ``batch-rl`` alone is the six rows of Table I.
@@ -53,12 +56,14 @@ class Method:
         kind: ``vpa``, ``inverse-only`` or ``batch-rl``.
         select: for ``vpa``: ``auto``, ``first`` or ``hand``; '' otherwise.
         final: for ``vpa``: act toward the real goal image once the plan is tracked.
+        planner: for ``vpa``: the planner ('': the domain's, :data:`DEFAULT_PLANNER`).
     """
 
     name: str
     kind: str
     select: str = ""
     final: bool = False
+    planner: str = ""
 
     @property
     def is_batch_rl(self) -> bool:
@@ -87,11 +92,19 @@ def parse_method(text: str) -> list[Method]:
         SpecError: an unknown name, or a malformed batch-RL variant.
     """
     from vpa.act.batch_rl import PAPER_VARIANTS, BatchRLVariant
+    from vpa.plan.planner import PLANNERS
 
     name = text.strip()
-    plain = name.replace(f"+{FINAL}", "", 1)  # vpa+final[:hand|:first] -> vpa[:hand|:first]
-    if name.startswith(f"{VPA}+{FINAL}") and plain in (VPA, VPA_HAND, VPA_FIRST):
-        return [replace(m, name=name, final=True) for m in parse_method(plain)]
+    head, sep, select = name.partition(":")
+    parts = head.split("+")
+    if parts[0] == VPA and len(parts) > 1:  # vpa+PLANNER+final:hand -> vpa:hand
+        rest = parts[1:]
+        planner = rest.pop(0) if rest[0] in PLANNERS else ""
+        final = rest == [FINAL]
+        plain = f"{VPA}{sep}{select}"
+        if (final or not rest) and plain in (VPA, VPA_HAND, VPA_FIRST):
+            return [replace(m, name=name, final=final, planner=planner)
+                    for m in parse_method(plain)]
     if name == VPA:
         return [Method(VPA, VPA, "auto")]
     if name == VPA_HAND:
@@ -105,7 +118,8 @@ def parse_method(text: str) -> list[Method]:
     if name.startswith(f"{BATCH_RL}:"):
         return [Method(BatchRLVariant.parse(name).name, BATCH_RL)]
     raise SpecError(f"unknown method {name!r}; methods are {list(PLAIN_METHODS)} (a vpa one "
-                    f"with +{FINAL}, e.g. vpa+{FINAL}:hand, for the final approach) and "
+                    f"with +{FINAL}, e.g. vpa+{FINAL}:hand, for the final approach, and with a "
+                    f"planner first, e.g. vpa+graph+{FINAL}) and "
                     f"'{BATCH_RL}:STATE,REWARD,COUNT' (e.g. {BATCH_RL}:positions,real-r,2k) or "
                     f"'{BATCH_RL}' for the six rows of Table I")
 

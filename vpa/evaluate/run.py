@@ -195,6 +195,8 @@ def act_config_for(domain: str, cfg: EvalConfig, method: Method, candidate: int)
     values["method"] = method.kind
     values["seed"] = cfg.seed
     if method.kind == VPA:
+        if method.planner:
+            values["planner"] = method.planner
         values["select"] = f"index:{candidate}" if method.select == "hand" else method.select
         if method.final:
             values["final_approach"] = True

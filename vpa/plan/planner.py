@@ -31,10 +31,12 @@ from vpa.plan import score as scoring
 from vpa.plan.astar import AStarConfig, search
 from vpa.plan.decode import decode_paths
 from vpa.plan.encode import EncodeConfig, Encoding, encode
+from vpa.plan.graph import GraphConfig, LatentGraph
 from vpa.plan.images import check_image, to_tensor, to_uint8
 from vpa.plan.interpolate import interpolate
 
-PLANNERS = ("interpolate", "astar")
+PLANNERS = ("interpolate", "astar", "graph")
+"""``graph`` is ours, not the paper's (:mod:`vpa.plan.graph`)."""
 
 
 def check_select(rule: str) -> str | None:
@@ -49,8 +51,10 @@ class PlanConfig:
     """Everything that decides a plan.
 
     Attributes:
-        planner: ``interpolate`` (linear in latent space) or ``astar``.
-        waypoints: K, transitions of an interpolated plan (A* finds its own length).
+        planner: ``interpolate`` (linear in latent space), ``astar`` or ``graph`` (A* over
+            the encodings of the recorded frames; :mod:`vpa.plan.graph`).
+        waypoints: K, transitions of an interpolated plan, and at most K of a graph plan
+            (its nodes picked evenly along the path's length; A* finds its own length).
         samples: candidate plans (noise samples z) to decode and score.
         select: which candidate to return: ``auto`` (best autoselect score), ``first`` or
             ``index:K``.
@@ -62,6 +66,7 @@ class PlanConfig:
             unbatched reference).
         encode: how start and goal are encoded.
         astar: the A* settings.
+        graph: the graph planner's settings.
     """
 
     planner: str = "interpolate"
@@ -75,6 +80,7 @@ class PlanConfig:
     batch_size: int = 0
     encode: EncodeConfig = field(default_factory=EncodeConfig)
     astar: AStarConfig = field(default_factory=AStarConfig)
+    graph: GraphConfig = field(default_factory=GraphConfig)
 
     def __post_init__(self) -> None:
         problems = []
@@ -88,7 +94,7 @@ class PlanConfig:
         sel = check_select(self.select)
         if sel:
             problems.append(sel)
-        problems += self.encode.problems() + self.astar.problems()
+        problems += self.encode.problems() + self.astar.problems() + self.graph.problems()
         if problems:
             raise SpecError("plan config: " + "; ".join(problems))
 
@@ -100,7 +106,8 @@ class PlanConfig:
     def from_dict(cls, data: Mapping[str, Any]) -> PlanConfig:
         """Build from a (possibly partial) dict; unknown keys raise SpecError."""
         values = dict(data)
-        nested: dict[str, Any] = {"encode": EncodeConfig, "astar": AStarConfig}
+        nested: dict[str, Any] = {"encode": EncodeConfig, "astar": AStarConfig,
+                                  "graph": GraphConfig}
         for key, sub in nested.items():
             if key in values and isinstance(values[key], Mapping):
                 values[key] = sub(**_known(sub, values[key], f"plan config {key}"))
@@ -148,7 +155,7 @@ class PlanResult:
         chosen: index of the selected candidate.
         start: the start's encoding.
         goal: the goal's encoding.
-        planner: ``interpolate`` or ``astar``.
+        planner: ``interpolate``, ``astar`` or ``graph``.
         search: A* counters (empty for interpolation).
         timings: seconds per stage (``encode``, ``search``, ``decode``, ``score``, ``total``).
     """
@@ -175,14 +182,18 @@ class Planner:
         config: the plan settings.
         classifier: the transition classifier (A* pruning and the score's c), or None.
         domain: the domain name (its palette for the object check).
+        graph: the encoded recorded frames (``planner="graph"`` needs it).
 
     Raises:
-        PlanError: the classifier's image channels differ from the CIGAN's.
+        PlanError: the classifier's image channels differ from the CIGAN's, or the graph
+            planner has no graph.
     """
 
     def __init__(self, cigan: CIGAN, config: PlanConfig | None = None, *,
-                 classifier: TransitionClassifier | None = None, domain: str = "") -> None:
+                 classifier: TransitionClassifier | None = None, domain: str = "",
+                 graph: LatentGraph | None = None) -> None:
         self.cigan = cigan.eval()
+        self.graph = graph
         self.classifier = classifier.eval() if classifier is not None else None
         self.config = config or PlanConfig()
         self.domain = domain
@@ -190,6 +201,9 @@ class Planner:
         if classifier is not None and classifier.config.channels != cigan.config.channels:
             raise PlanError(f"the classifier reads {classifier.config.channels}-channel images, "
                             f"the CIGAN makes {cigan.config.channels}; use models of one domain")
+        if self.config.planner == "graph" and graph is None:
+            raise PlanError("the graph planner needs the encoded recorded frames "
+                            "(vpa.plan.graph.LatentGraph); build it from the CIGAN's dataset")
 
     @property
     def channels(self) -> int:
@@ -250,7 +264,10 @@ class Planner:
         gen = self._generator(seed)
         todo = [img for img, enc in ((start, start_encoding), (goal, goal_encoding))
                 if enc is None]
-        found = encode(self.cigan, np.stack(todo), context=ctx_img, config=cfg.encode,
+        # The graph's nodes are Q's means, so its start and goal are too (an optimised
+        # encoding lands elsewhere among them).
+        enc_cfg = EncodeConfig(restarts=1, steps=0) if cfg.planner == "graph" else cfg.encode
+        found = encode(self.cigan, np.stack(todo), context=ctx_img, config=enc_cfg,
                        generator=gen) if todo else []
         s_enc = start_encoding if start_encoding is not None else found.pop(0)
         g_enc = goal_encoding if goal_encoding is not None else found.pop(0)
@@ -265,6 +282,13 @@ class Planner:
                                 context=ctx, noise=z0, generator=gen)
             path = torch.as_tensor(found_path.latents, device=self.device)
             stats = found_path.stats()
+        elif cfg.planner == "graph":
+            assert self.graph is not None
+            g_path = self.graph.search(s_enc.latent, g_enc.latent, connect=cfg.graph.connect,
+                                       relaxation=cfg.graph.relaxation)
+            k = cfg.waypoints if waypoints is None else waypoints
+            path = torch.as_tensor(even_waypoints(g_path.latents, k), device=self.device)
+            stats = g_path.stats()
         else:
             path = interpolate(s0, s1, cfg.waypoints if waypoints is None else waypoints)
         t_search = time.perf_counter()
@@ -318,3 +342,19 @@ class Planner:
                 scores={"score": float(per[i].mean()), "classifier": float(c[i].mean()),
                         "objects": float(f[i].mean()), "latent_length": length}))
         return out
+
+
+def even_waypoints(points: np.ndarray, k: int) -> np.ndarray:
+    """At most k+1 of a path's points (M, S), first and last kept, evenly spaced by length.
+
+    Each pick is the path point nearest to i/k of the path's length, so every waypoint stays a
+    node of the path (a recorded frame's encoding); repeats collapse, so a short path keeps
+    fewer than k+1.
+    """
+    if len(points) <= k + 1:
+        return points
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+    at = np.linspace(0.0, arc[-1], k + 1)
+    pick = np.abs(arc[None, :] - at[:, None]).argmin(axis=1)  # (k+1,)
+    pick[0], pick[-1] = 0, len(points) - 1
+    return points[np.unique(pick)]

@@ -1,0 +1,133 @@
+"""Graph planning: A* over the encodings of the recorded frames (vpa.plan.graph)."""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+
+import numpy as np
+import pytest
+import torch
+from plan_kit import DOMAIN, Kit, scene_images
+
+from vpa.data.index import DatasetIndex
+from vpa.errors import PlanError, SpecError
+from vpa.plan import PlanConfig, Planner
+from vpa.plan.graph import GraphConfig, LatentGraph, nearest
+from vpa.plan.planner import even_waypoints
+
+
+def line_graph(n: int) -> LatentGraph:
+    """Nodes 0..n-1 at x = 0..n-1 on a line, each linked to its neighbours only."""
+    lat = np.zeros((n, 2), np.float32)
+    lat[:, 0] = np.arange(n)
+    i = np.concatenate([np.arange(n - 1), np.arange(1, n)])
+    j = np.concatenate([np.arange(1, n), np.arange(n - 1)])
+    order = np.lexsort((j, i))
+    i, j = i[order], j[order]
+    indptr = np.searchsorted(i, np.arange(n + 1))
+    return LatentGraph(lat, np.arange(n), indptr, j, np.ones(len(j)))
+
+
+def dijkstra(graph: LatentGraph, srcs: set[int], dsts: set[int]) -> float:
+    """Shortest path length from any of ``srcs`` to any of ``dsts``."""
+    best = dict.fromkeys(srcs, 0.0)
+    heap = [(0.0, u) for u in srcs]
+    while heap:
+        d, u = heapq.heappop(heap)
+        if u in dsts:
+            return d
+        if d > best[u]:
+            continue
+        for v, w in zip(graph.indices[graph.indptr[u]:graph.indptr[u + 1]],
+                        graph.weights[graph.indptr[u]:graph.indptr[u + 1]], strict=True):
+            if d + w < best.get(int(v), np.inf):
+                best[int(v)] = d + w
+                heapq.heappush(heap, (d + w, int(v)))
+    return np.inf
+
+
+def test_search_walks_the_edges_from_start_to_goal() -> None:
+    g = line_graph(12)
+    found = g.search(np.array([-0.1, 0.0]), np.array([11.2, 0.0]), connect=1)
+    assert found.nodes.tolist() == list(range(12))  # no shortcut: only neighbours are linked
+    np.testing.assert_allclose(found.latents[0], [-0.1, 0.0])
+    np.testing.assert_allclose(found.latents[-1], [11.2, 0.0])
+    assert found.stats()["hops"] == 13
+
+
+def test_search_cost_equals_dijkstra_on_a_random_graph(kit: Kit) -> None:
+    graph = LatentGraph.build(kit.load_cigan(), DatasetIndex.open(kit.dataset),
+                              GraphConfig(neighbours=3))
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        a, b = rng.choice(graph.num_nodes, 2, replace=False)
+        found = graph.search(graph.latents[a], graph.latents[b], connect=1)
+        nodes = [int(np.flatnonzero(graph.rows == r)[0]) for r in found.nodes]
+        # frames the model encodes alike are interchangeable ends (distance 0)
+        same_a = set(np.flatnonzero((graph.latents == graph.latents[a]).all(1)).tolist())
+        same_b = set(np.flatnonzero((graph.latents == graph.latents[b]).all(1)).tolist())
+        assert nodes[0] in same_a and nodes[-1] in same_b
+        cost = sum(float(np.linalg.norm(graph.latents[u] - graph.latents[v]))
+                   for u, v in itertools.pairwise(nodes))
+        assert cost == pytest.approx(dijkstra(graph, same_a, same_b), rel=1e-5, abs=1e-6)
+
+
+def test_build_links_recorded_transitions_and_neighbours_both_ways(kit: Kit) -> None:
+    index = DatasetIndex.open(kit.dataset)
+    graph = LatentGraph.build(kit.load_cigan(), index, GraphConfig(neighbours=2))
+    assert graph.num_nodes == len(index.frames)
+    edges = {(u, int(v)) for u in range(graph.num_nodes)
+             for v in graph.indices[graph.indptr[u]:graph.indptr[u + 1]]}
+    assert all((v, u) in edges for u, v in edges)  # symmetric
+    assert all(u != v for u, v in edges)
+    frame, nxt = index.column("frame"), index.column("next_frame")
+    ok = nxt >= 0
+    assert all((int(a), int(b)) in edges for a, b in zip(frame[ok], nxt[ok], strict=True)
+               if a != b)
+    knn = nearest(graph.latents, 2)
+    assert all((u, int(v)) in edges for u in range(graph.num_nodes) for v in knn[u])
+    d = np.linalg.norm(graph.latents[:, None] - graph.latents[None], axis=2)
+    np.fill_diagonal(d, np.inf)
+    np.testing.assert_allclose(np.sort(d, axis=1)[:, :2],
+                               np.take_along_axis(d, knn, axis=1), rtol=1e-4, atol=1e-5)
+    sub = LatentGraph.build(kit.load_cigan(), index, GraphConfig(neighbours=2, max_frames=20))
+    assert sub.num_nodes == 20 and len(set(sub.rows.tolist())) == 20
+
+
+def test_disconnected_goal_is_one_clear_error() -> None:
+    lat = np.array([[0, 0], [1, 0], [10, 0], [11, 0]], np.float32)
+    g = LatentGraph(lat, np.arange(4), np.array([0, 1, 2, 3, 4]), np.array([1, 0, 3, 2]),
+                    np.ones(4))
+    with pytest.raises(PlanError, match="no path from the start's nearest frames"):
+        g.search(lat[0], lat[3], connect=1)
+
+
+def test_even_waypoints_keep_path_points_and_both_ends() -> None:
+    pts = np.stack([np.arange(41.0), np.zeros(41)], 1)
+    got = even_waypoints(pts, 4)
+    assert got[:, 0].tolist() == [0, 10, 20, 30, 40]
+    assert even_waypoints(pts[:3], 4).shape == (3, 2)  # short path: every point
+
+
+def test_planner_decodes_a_graph_path(kit: Kit) -> None:
+    g = kit.load_cigan()
+    graph = LatentGraph.build(g, DatasetIndex.open(kit.dataset), GraphConfig(neighbours=3))
+    start, goal, _, _, _ = scene_images(2)
+    cfg = PlanConfig(planner="graph", waypoints=4, samples=2)
+    result = Planner(g, cfg, classifier=kit.load_classifier(), domain=DOMAIN,
+                     graph=graph).plan(start, goal)
+    plan = result.plan
+    assert result.planner == "graph" and 2 <= plan.latents.shape[0] <= 5
+    with torch.no_grad():
+        q = g.encode_q(torch.as_tensor(np.stack([start, goal])).permute(0, 3, 1, 2)
+                       .float().mul(2 / 255).sub(1)).numpy()
+    np.testing.assert_allclose(plan.latents[0], q[0], atol=1e-5)  # Q's mean, like the nodes
+    np.testing.assert_allclose(plan.latents[-1], q[1], atol=1e-5)
+    inner = plan.latents[1:-1]
+    assert all(np.abs(graph.latents - row).sum(1).min() < 1e-6 for row in inner)
+    assert result.search["nodes"] >= 1
+    with pytest.raises(PlanError, match="graph planner needs"):
+        Planner(g, cfg, domain=DOMAIN)
+    with pytest.raises(SpecError, match="graph neighbours"):
+        PlanConfig.from_dict({"planner": "graph", "graph": {"neighbours": 0}})

@@ -1,0 +1,270 @@
+"""Graph planning: A* over the encodings of the recorded frames (ours, not in the paper).
+
+The paper's A* (:mod:`vpa.plan.astar`) grows its graph by sampling successors from the learned
+transition P(s'|s). Here the nodes are instead Q's means of the frames the CIGAN was trained on,
+and the edges are what the data shows to be one move apart:
+
+- every recorded transition (o_t, o_t+1), both ways, and
+- each node's ``neighbours`` nearest nodes in latent space (made symmetric),
+
+with Euclidean edge costs. The start and goal encodings are linked to their ``connect``
+nearest nodes; A* with the Euclidean heuristic (times ``relaxation``) finds the path, and the
+planner decodes it with G like any latent path. Why: a straight line between two encodings
+passes through latents no frame maps to, where G fades the block out, and it goes through the
+wall; the nodes of this graph are latents of real frames (which G, with recalibrated BatchNorm,
+reconstructs), and an edge never joins two frames further apart than the data's own moves.
+Measured on the block-wall data (31.5k frames, small preset): none of the nearest-neighbour
+edges crosses the wall, and every one of the suite's 20 paths went around it.
+
+    graph = LatentGraph.build(cigan, DatasetIndex.open("data/block-wall"), GraphConfig())
+    found = graph.search(start_latent, goal_latent)   # found.latents (M+2, S)
+
+Shape legend: N nodes (frames), S latent size, K neighbours.
+"""
+
+from __future__ import annotations
+
+import heapq
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from vpa.data.index import DatasetIndex
+from vpa.data.loaders import images_to_float
+from vpa.errors import PlanError
+from vpa.models.cigan import CIGAN
+
+ENCODE_BATCH = 512
+DISTANCE_ROWS = 1024
+
+
+@dataclass(frozen=True)
+class GraphConfig:
+    """Settings of the graph planner.
+
+    Attributes:
+        neighbours: nearest nodes each node is linked to (the links are made symmetric).
+        connect: nearest nodes the start and the goal encodings are linked to.
+        relaxation: λ in f = g + λ·h (1: shortest paths; larger: greedier).
+        max_frames: nodes at most (a seeded subset of the frames; 0: every frame).
+        dataset: the dataset whose frames are the nodes ('': the CIGAN's training dataset,
+            from its run's provenance).
+        seed: draws the subset when ``max_frames`` is set.
+    """
+
+    neighbours: int = 10
+    connect: int = 10
+    relaxation: float = 1.0
+    max_frames: int = 0
+    dataset: str = ""
+    seed: int = 0
+
+    def problems(self) -> list[str]:
+        """Every invalid field value."""
+        out = []
+        if self.neighbours < 1 or self.connect < 1:
+            out.append(f"graph neighbours and connect must be >= 1, got {self.neighbours}, "
+                       f"{self.connect}")
+        if self.relaxation < 0 or self.max_frames < 0:
+            out.append(f"graph relaxation and max_frames must be >= 0, got {self.relaxation}, "
+                       f"{self.max_frames}")
+        return out
+
+    def key(self) -> tuple[int, int, str, int]:
+        """What decides the graph itself (``connect`` and ``relaxation`` only the search)."""
+        return self.neighbours, self.max_frames, self.dataset, self.seed
+
+
+@dataclass
+class GraphPath:
+    """One search's result.
+
+    Attributes:
+        latents: (M+2, S) float32: the start encoding, M node latents, the goal encoding.
+        nodes: (M,) frame rows of the dataset the path passes through.
+        expansions: nodes expanded.
+        seconds: wall time.
+    """
+
+    latents: np.ndarray
+    nodes: np.ndarray
+    expansions: int
+    seconds: float
+
+    def stats(self) -> dict[str, float | int]:
+        """JSON-able counters."""
+        return {"expansions": self.expansions, "seconds": self.seconds,
+                "hops": len(self.latents) - 1, "nodes": len(self.nodes)}
+
+
+class LatentGraph:
+    """The encodings of a dataset's frames, linked as in the module docstring.
+
+    Attributes:
+        latents: (N, S) float32 node latents.
+        rows: (N,) the dataset frame row of each node.
+        indptr / indices / weights: the edges in CSR form (node i's neighbours are
+            ``indices[indptr[i]:indptr[i+1]]``, at latent distances ``weights[...]``).
+        build_seconds: time taken by :meth:`build`.
+    """
+
+    def __init__(self, latents: np.ndarray, rows: np.ndarray, indptr: np.ndarray,
+                 indices: np.ndarray, weights: np.ndarray, build_seconds: float = 0.0) -> None:
+        self.latents = latents
+        self.rows = rows
+        self.indptr = indptr
+        self.indices = indices
+        self.weights = weights
+        self.build_seconds = build_seconds
+
+    @property
+    def num_nodes(self) -> int:
+        """N."""
+        return len(self.latents)
+
+    @property
+    def num_edges(self) -> int:
+        """Directed edges (each link counts twice)."""
+        return len(self.indices)
+
+    @classmethod
+    def build(cls, cigan: CIGAN, index: DatasetIndex, config: GraphConfig | None = None
+              ) -> LatentGraph:
+        """Encode the frames of ``index`` with Q's mean and link them.
+
+        Raises:
+            PlanError: the dataset has fewer frames than ``neighbours + 1``, or other images
+                than the CIGAN makes.
+        """
+        cfg = config or GraphConfig()
+        problems = cfg.problems()
+        if problems:
+            raise PlanError("; ".join(problems))
+        t0 = time.perf_counter()
+        frames = index.frames
+        if frames.shape[-1] != cigan.config.channels:
+            raise PlanError(f"{index.folder}: {frames.shape[-1]}-channel frames, the CIGAN makes "
+                            f"{cigan.config.channels}; plan with the dataset it was trained on")
+        n_all = len(frames)
+        rows = np.arange(n_all)
+        if cfg.max_frames and cfg.max_frames < n_all:
+            rows = np.sort(np.random.default_rng(cfg.seed).choice(n_all, cfg.max_frames,
+                                                                  replace=False))
+        if len(rows) < cfg.neighbours + 1:
+            raise PlanError(f"{index.folder}: {len(rows)} frames cannot give every node "
+                            f"{cfg.neighbours} neighbours; record more or lower neighbours")
+        latents = encode_frames(cigan, frames, rows)
+        knn = nearest(latents, cfg.neighbours)  # (N, K)
+        n = len(rows)
+        src = [np.repeat(np.arange(n), cfg.neighbours)]
+        dst = [knn.ravel()]
+        node_of = np.full(n_all, -1, dtype=np.int64)
+        node_of[rows] = np.arange(n)
+        a = node_of[np.clip(index.column("frame"), 0, n_all - 1)]
+        b_raw = index.column("next_frame")
+        b = np.where(b_raw >= 0, node_of[np.clip(b_raw, 0, n_all - 1)], -1)
+        recorded = (a >= 0) & (b >= 0) & (b_raw >= 0)
+        src.append(a[recorded])
+        dst.append(b[recorded])
+        i = np.concatenate(src + dst)  # both directions
+        j = np.concatenate(dst + src)
+        keep = i != j
+        code = np.unique(i[keep].astype(np.int64) * n + j[keep])
+        i, j = code // n, code % n  # sorted by i, then j
+        indptr = np.searchsorted(i, np.arange(n + 1)).astype(np.int64)
+        weights = np.linalg.norm(latents[i] - latents[j], axis=1).astype(np.float64)
+        return cls(latents, rows, indptr, j.astype(np.int64), weights,
+                   time.perf_counter() - t0)
+
+    def search(self, start: np.ndarray, goal: np.ndarray, *, connect: int = 10,
+               relaxation: float = 1.0) -> GraphPath:
+        """A* from ``start`` to ``goal`` (latents (S,)) through the graph.
+
+        Raises:
+            PlanError: no path (the start's and the goal's nodes lie in different components).
+        """
+        t0 = time.perf_counter()
+        start = np.asarray(start, dtype=np.float64)
+        goal = np.asarray(goal, dtype=np.float64)
+        n = self.num_nodes
+        d_start = np.linalg.norm(self.latents - start, axis=1)  # (N,)
+        h = np.linalg.norm(self.latents - goal, axis=1)  # (N,): exact last hop, admissible
+        k = min(connect, n)
+        firsts = np.argpartition(d_start, k - 1)[:k]
+        lasts = set(np.argpartition(h, k - 1)[:k].tolist())
+        goal_node = n  # virtual: reached from the goal's nearest nodes
+        heap: list[tuple[float, float, int, int]] = [
+            (float(d_start[j] + relaxation * h[j]), float(d_start[j]), int(j), -1)
+            for j in firsts]
+        heapq.heapify(heap)
+        parent: dict[int, int] = {}
+        expansions = 0
+        indptr, indices, weights = self.indptr, self.indices, self.weights
+        while heap:
+            _, g, node, par = heapq.heappop(heap)
+            if node in parent:
+                continue
+            parent[node] = par
+            if node == goal_node:
+                chain = []
+                at = par
+                while at >= 0:
+                    chain.append(at)
+                    at = parent[at]
+                nodes = np.array(chain[::-1], dtype=np.int64)
+                latents = np.concatenate([start[None], self.latents[nodes], goal[None]])
+                return GraphPath(latents.astype(np.float32), self.rows[nodes], expansions,
+                                 time.perf_counter() - t0)
+            expansions += 1
+            if node in lasts:
+                heapq.heappush(heap, (g + float(h[node]), g + float(h[node]), goal_node, node))
+            lo, hi = indptr[node], indptr[node + 1]
+            for nb, w in zip(indices[lo:hi].tolist(), weights[lo:hi].tolist(), strict=True):
+                if nb not in parent:
+                    g2 = g + w
+                    heapq.heappush(heap, (g2 + relaxation * float(h[nb]), g2, nb, node))
+        raise PlanError(f"no plan found: the graph of {n} recorded frames has no path from the "
+                        f"start's nearest frames to the goal's ({expansions} expanded); record "
+                        "episodes that join them or plan with --planner interpolate")
+
+
+def graph_for_run(cigan: CIGAN, config: GraphConfig, trained_on: str) -> LatentGraph:
+    """The graph of ``config.dataset``, or else of ``trained_on`` (the CIGAN run's dataset).
+
+    Raises:
+        PlanError: neither names a dataset.
+        DatasetError: the dataset is missing or its index is stale.
+    """
+    folder = config.dataset or trained_on
+    if not folder:
+        raise PlanError("the graph planner needs the frames the CIGAN was trained on and its "
+                        "run records no dataset; set graph.dataset=DIR")
+    return LatentGraph.build(cigan, DatasetIndex.open(folder), config)
+
+
+def encode_frames(cigan: CIGAN, frames: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """Q's means of ``frames[rows]``: (N, S) float32, in eval mode, in batches."""
+    was_training = cigan.training
+    cigan.eval()
+    device = next(cigan.parameters()).device
+    out = []
+    with torch.no_grad():
+        for lo in range(0, len(rows), ENCODE_BATCH):
+            batch = np.ascontiguousarray(frames[rows[lo:lo + ENCODE_BATCH]])
+            out.append(cigan.encode_q(images_to_float(batch).to(device)).cpu().numpy())
+    cigan.train(was_training)
+    return np.concatenate(out).astype(np.float32)
+
+
+def nearest(latents: np.ndarray, k: int) -> np.ndarray:
+    """(N, k) indices of each row's k nearest other rows (Euclidean), in chunks of rows."""
+    x = torch.as_tensor(latents)
+    out = []
+    for lo in range(0, len(x), DISTANCE_ROWS):
+        d = torch.cdist(x[lo:lo + DISTANCE_ROWS], x)  # (R, N)
+        r = torch.arange(d.shape[0])
+        d[r, r + lo] = float("inf")  # not its own neighbour
+        out.append(d.topk(k, dim=1, largest=False).indices.numpy())
+    return np.concatenate(out).astype(np.int64)
