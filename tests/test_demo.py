@@ -25,11 +25,12 @@ def test_demo_end_to_end_and_reuse(tmp_path: Path) -> None:
         assert (Path(out["models"][name]) / "checkpoints" / "last.pt").is_file()
     executions = list_episodes(executions_folder(tmp_path / "runs" / "eval"))
     methods = sorted(EpisodeReader(p).facts.extra["method"] for p in executions)
-    assert methods == ["inverse-only"] * 2 + ["vpa"] * 4  # vpa and vpa+final
+    assert methods == ["inverse-only"] * 2 + ["vpa"] * 8  # vpa[+graph][+final]
     report = json.loads(Path(out["report"]["json"]).read_text())
     assert "block-wall" in json.dumps(report)
     assert "`inverse-only` | 2 |" in out["markdown"] and "`vpa` | 2 |" in out["markdown"]
     assert "`vpa+final` | 2 |" in out["markdown"]
+    assert "`vpa+graph+final` | 2 |" in out["markdown"]
     assert Path(out["rrd"]).is_file() and Path(out["rrd"]).stat().st_size > 0
     mtimes = {p: p.stat().st_mtime_ns for p in executions}
     again = run_demo(cfg)

@@ -1,7 +1,8 @@
 """The main job, ``vpa demo``: block-wall from recording to a results table, end to end.
 
     record (both streams) → build the index → train small CIGAN, inverse model, classifier
-    → evaluate VPA vs the inverse-only baseline on the block-wall suite → report → .rrd
+    → evaluate VPA (interpolated and graph plans, with and without the final approach) vs
+    the inverse-only baseline on the block-wall suite → report → .rrd
 
 Every stage is a projection of what the stage before wrote, and each is reused when it is
 already there (recorded episodes are counted by spec hash, a finished training run is not
@@ -125,9 +126,12 @@ def run_demo(cfg: DemoConfig) -> dict[str, Any]:
     # planner's pairs ~0.0002, so A* pruning at 0.5 cut every expansion (session 2 note).
     classifier = _train("classifier", cfg, cfg.epochs_classifier, max_steps_per_epoch=150)
     # vpa+final: the same plans, then the steps left act toward the real goal image (not in
-    # the paper; two-block 24% -> 50% with the 12k-step models, session 3 note).
-    _say(f"evaluating vpa, vpa+final and inverse-only on {cfg.tasks} block-wall tasks")
-    result = evaluate(EvalConfig(suite="block-wall", methods=("vpa", "vpa+final", "inverse-only"),
+    # the paper; two-block 24% -> 50% with the 12k-step models, session 3 note). vpa+graph:
+    # the latent path found over the encodings of the recorded frames (vpa.plan.graph; not in
+    # the paper; block-wall 5% -> 55% with the 12k-step model, session 4 note).
+    methods = ("vpa", "vpa+final", "vpa+graph", "vpa+graph+final", "inverse-only")
+    _say(f"evaluating {', '.join(methods)} on {cfg.tasks} block-wall tasks")
+    result = evaluate(EvalConfig(suite="block-wall", methods=methods,
                                  out=str(runs / "eval"), cigan=str(cigan), inverse=str(inverse),
                                  classifier=str(classifier), tasks=cfg.tasks, seed=cfg.seed,
                                  threads=cfg.threads))
