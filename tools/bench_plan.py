@@ -4,6 +4,7 @@
     python tools/bench_plan.py --cigan RUN --classifier RUN   # trained block-wall models
     python tools/bench_plan.py --json bench.json
     python tools/bench_plan.py --speedup-only --repeats 9   # batched vs unbatched alone
+    python tools/bench_plan.py --cigan RUN --classifier RUN --graph-dataset DATA  # + graph
 
 Cases (every time is the minimum over ``--repeats`` runs, after one warm-up run):
 
@@ -16,6 +17,9 @@ Cases (every time is the minimum over ``--repeats`` runs, after one warm-up run)
   random-init models the start is 0 and the goal at ``--astar-distance`` along a random
   direction (the encoded frames of a random model are all alike); with trained runs the start
   and goal are encoded block-wall frames.
+- ``graph build`` / ``graph plan`` (with ``--graph-dataset``, the CIGAN's training data):
+  encoding every frame and linking the graph, once (:mod:`vpa.plan.graph`), then a plan: Q's
+  means of start and goal, A* over the graph, decoding and scoring.
 - ``decode batched / unbatched``: the same N·K pairs through G in one call and one call per
   pair, interleaved in the same run; likewise the 50 successor pairs of one A* expansion
   through G and the classifier. The speed-up is the ratio of the two minima; the median of
@@ -166,6 +170,8 @@ def main() -> None:
     p.add_argument("--classifier", help="trained block-wall classifier run")
     p.add_argument("--rope-cigan", help="trained rope CIGAN run")
     p.add_argument("--rope-classifier", help="trained rope classifier run")
+    p.add_argument("--graph-dataset", help="dataset of the trained CIGAN: time the graph "
+                   "planner too")
     p.add_argument("--samples", type=int, default=8, help="N noise samples (candidates)")
     p.add_argument("--waypoints", type=int, default=16, help="K transitions")
     p.add_argument("--astar-distance", type=float, default=6.0,
@@ -210,6 +216,18 @@ def main() -> None:
         res["cases"]["interpolate plan"]["stages"] = r.timings
         t_tot, _ = timed(lambda: planner.plan(start, goal), args.repeats)
         add("interpolate plan_total", t_tot, "with encoding")
+        if args.graph_dataset:
+            from vpa.data.index import DatasetIndex
+            from vpa.plan.graph import GraphConfig, LatentGraph
+
+            graph = LatentGraph.build(g, DatasetIndex.open(args.graph_dataset), GraphConfig())
+            add("graph build", graph.build_seconds,
+                f"{graph.num_nodes} frames encoded, {graph.num_edges} edges; once per process")
+            gcfg = PlanConfig(planner="graph", samples=args.samples, waypoints=args.waypoints)
+            gplanner = Planner(g, gcfg, classifier=clf, domain="block-wall", graph=graph)
+            t_g, rg = timed(lambda: gplanner.plan(start, goal), args.repeats)
+            add("graph plan", t_g, f"{rg.search['expansions']} expansions, "
+                f"{rg.search['nodes']} nodes; with encoding, decode and scoring")
 
     s_dim, z_dim = g.config.s_dim, g.config.z_dim
     paths = torch.randn(args.samples, args.waypoints + 1, s_dim, device=dev)
@@ -310,7 +328,7 @@ def main() -> None:
                 sweep.append(row)
         res["astar_sweep"] = sweep
 
-    targets = {"interpolate plan": 0.5, "astar plan (block-wall)": 5.0,
+    targets = {"interpolate plan": 0.5, "graph plan": 0.5, "astar plan (block-wall)": 5.0,
                "astar plan (rope-static)": 5.0}
     print(f"models: {res['models']}; threads {args.threads}; device {args.device}")
     print(f"{'case':40s} {'seconds':>9s}  {'target':>7s}  note")
