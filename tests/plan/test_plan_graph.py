@@ -105,9 +105,10 @@ def test_disconnected_goal_is_one_clear_error() -> None:
 
 def test_even_waypoints_keep_path_points_and_both_ends() -> None:
     pts = np.stack([np.arange(41.0), np.zeros(41)], 1)
-    got = even_waypoints(pts, 4)
-    assert got[:, 0].tolist() == [0, 10, 20, 30, 40]
-    assert even_waypoints(pts[:3], 4).shape == (3, 2)  # short path: every point
+    assert even_waypoints(pts, 4).tolist() == [0, 10, 20, 30, 40]
+    assert even_waypoints(pts[:3], 4).tolist() == [0, 1, 2]  # short path: every point
+    bent = np.concatenate([pts[:5], np.stack([np.full(36, 4.0), np.arange(1, 37.0)], 1)])
+    assert even_waypoints(bent, 2).tolist() == [0, 20, 40]  # by length along the path
 
 
 def test_planner_decodes_a_graph_path(kit: Kit) -> None:
@@ -131,3 +132,24 @@ def test_planner_decodes_a_graph_path(kit: Kit) -> None:
         Planner(g, cfg, domain=DOMAIN)
     with pytest.raises(SpecError, match="graph neighbours"):
         PlanConfig.from_dict({"planner": "graph", "graph": {"neighbours": 0}})
+
+
+def test_graph_frames_plan_shows_the_recorded_frames_at_its_nodes(kit: Kit) -> None:
+    g = kit.load_cigan()
+    index = DatasetIndex.open(kit.dataset)
+    graph = LatentGraph.build(g, index, GraphConfig(neighbours=3))
+    start, goal, _, _, _ = scene_images(2)
+    cfg = PlanConfig(planner="graph-frames", waypoints=4, samples=3)
+    result = Planner(g, cfg, classifier=kit.load_classifier(), domain=DOMAIN,
+                     graph=graph).plan(start, goal)
+    assert len(result.candidates) == 1 and result.planner == "graph-frames"
+    images = result.plan.images
+    np.testing.assert_array_equal(images[0], start)
+    np.testing.assert_array_equal(images[-1], goal)
+    frames = np.asarray(index.frames)
+    for img in images[1:-1]:  # every inner waypoint is a recorded frame
+        assert (frames == img).all(axis=(1, 2, 3)).any()
+    assert result.plan.classifier.shape == (len(images) - 1,)
+    with pytest.raises(PlanError, match="one candidate"):
+        Planner(g, PlanConfig(planner="graph-frames", select="index:2"), domain=DOMAIN,
+                graph=graph).plan(start, goal)

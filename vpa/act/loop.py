@@ -40,7 +40,14 @@ from vpa.act.record import ExecutionLog
 from vpa.act.task import Task, make_task_env
 from vpa.config import known_fields
 from vpa.errors import ModelError, PlanError, SpecError
-from vpa.plan.planner import PLANNERS, PlanConfig, Planner, PlanResult, check_select
+from vpa.plan.planner import (
+    GRAPH_PLANNERS,
+    PLANNERS,
+    PlanConfig,
+    Planner,
+    PlanResult,
+    check_select,
+)
 
 METHODS = ("vpa", "inverse-only")
 _ACT_OWNED = ("planner", "waypoints", "samples", "select", "seed")
@@ -276,7 +283,8 @@ def _track_plans(run: _Run, models: Models, cfg: ActConfig, controller: InverseC
     planner = None
     if models.cigan is not None:
         plan_cfg = cfg.plan_config
-        graph = models.latent_graph(plan_cfg.graph) if plan_cfg.planner == "graph" else None
+        graph = (models.latent_graph(plan_cfg.graph) if plan_cfg.planner in GRAPH_PLANNERS
+                 else None)
         planner = Planner(models.cigan, plan_cfg, classifier=models.classifier,
                           domain=domain, graph=graph)
     goal_enc = None if given is None else given.goal

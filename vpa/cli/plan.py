@@ -87,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
     from vpa.errors import ModelError, PlanError
     from vpa.plan.episode import write_plan_file
     from vpa.plan.images import load_image_source
-    from vpa.plan.planner import PlanConfig, Planner
+    from vpa.plan.planner import GRAPH_PLANNERS, PlanConfig, Planner
 
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -116,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
     if start.domain and args.domain and start.domain != args.domain:
         raise PlanError(f"--domain {args.domain} but the start episode is {start.domain}")
     graph = None
-    if config.planner == "graph":
+    if config.planner in GRAPH_PLANNERS:
         from vpa.plan.graph import graph_for_run
 
         graph = graph_for_run(cigan, config.graph, prov["cigan"].get("dataset", ""))

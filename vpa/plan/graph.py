@@ -108,10 +108,13 @@ class LatentGraph:
         indptr / indices / weights: the edges in CSR form (node i's neighbours are
             ``indices[indptr[i]:indptr[i+1]]``, at latent distances ``weights[...]``).
         build_seconds: time taken by :meth:`build`.
+        frames: the dataset's frame cache (memory-mapped), for :meth:`frame`.
     """
 
     def __init__(self, latents: np.ndarray, rows: np.ndarray, indptr: np.ndarray,
-                 indices: np.ndarray, weights: np.ndarray, build_seconds: float = 0.0) -> None:
+                 indices: np.ndarray, weights: np.ndarray, build_seconds: float = 0.0,
+                 frames: np.ndarray | None = None) -> None:
+        self.frames = frames
         self.latents = latents
         self.rows = rows
         self.indptr = indptr
@@ -176,7 +179,17 @@ class LatentGraph:
         indptr = np.searchsorted(i, np.arange(n + 1)).astype(np.int64)
         weights = np.linalg.norm(latents[i] - latents[j], axis=1).astype(np.float64)
         return cls(latents, rows, indptr, j.astype(np.int64), weights,
-                   time.perf_counter() - t0)
+                   time.perf_counter() - t0, frames=frames)
+
+    def frame(self, row: int) -> np.ndarray:
+        """The recorded frame of dataset row ``row`` (uint8 (64, 64, C)).
+
+        Raises:
+            PlanError: the graph was made without its frames.
+        """
+        if self.frames is None:
+            raise PlanError("this graph keeps no frames; build it with LatentGraph.build")
+        return np.array(self.frames[row])
 
     def search(self, start: np.ndarray, goal: np.ndarray, *, connect: int = 10,
                relaxation: float = 1.0) -> GraphPath:

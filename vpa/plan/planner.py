@@ -35,8 +35,10 @@ from vpa.plan.graph import GraphConfig, LatentGraph
 from vpa.plan.images import check_image, to_tensor, to_uint8
 from vpa.plan.interpolate import interpolate
 
-PLANNERS = ("interpolate", "astar", "graph")
-"""``graph`` is ours, not the paper's (:mod:`vpa.plan.graph`)."""
+PLANNERS = ("interpolate", "astar", "graph", "graph-frames")
+"""``graph`` and ``graph-frames`` are ours, not the paper's (:mod:`vpa.plan.graph`)."""
+GRAPH_PLANNERS = ("graph", "graph-frames")
+"""The planners that search the graph of recorded frames (and need it)."""
 
 
 def check_select(rule: str) -> str | None:
@@ -51,8 +53,11 @@ class PlanConfig:
     """Everything that decides a plan.
 
     Attributes:
-        planner: ``interpolate`` (linear in latent space), ``astar`` or ``graph`` (A* over
-            the encodings of the recorded frames; :mod:`vpa.plan.graph`).
+        planner: ``interpolate`` (linear in latent space), ``astar``, ``graph`` (A* over
+            the encodings of the recorded frames, decoded by G; :mod:`vpa.plan.graph`) or
+            ``graph-frames`` (the same path, but its images are the recorded frames at its
+            nodes: retrieved, not imagined; one candidate; not for a C3IGAN, whose recorded
+            frames show other obstacles).
         waypoints: K, transitions of an interpolated plan, and at most K of a graph plan
             (its nodes picked evenly along the path's length; A* finds its own length).
         samples: candidate plans (noise samples z) to decode and score.
@@ -201,7 +206,7 @@ class Planner:
         if classifier is not None and classifier.config.channels != cigan.config.channels:
             raise PlanError(f"the classifier reads {classifier.config.channels}-channel images, "
                             f"the CIGAN makes {cigan.config.channels}; use models of one domain")
-        if self.config.planner == "graph" and graph is None:
+        if self.config.planner in GRAPH_PLANNERS and graph is None:
             raise PlanError("the graph planner needs the encoded recorded frames "
                             "(vpa.plan.graph.LatentGraph); build it from the CIGAN's dataset")
 
@@ -266,7 +271,8 @@ class Planner:
                 if enc is None]
         # The graph's nodes are Q's means, so its start and goal are too (an optimised
         # encoding lands elsewhere among them).
-        enc_cfg = EncodeConfig(restarts=1, steps=0) if cfg.planner == "graph" else cfg.encode
+        enc_cfg = (EncodeConfig(restarts=1, steps=0) if cfg.planner in GRAPH_PLANNERS
+                   else cfg.encode)
         found = encode(self.cigan, np.stack(todo), context=ctx_img, config=enc_cfg,
                        generator=gen) if todo else []
         s_enc = start_encoding if start_encoding is not None else found.pop(0)
@@ -282,13 +288,17 @@ class Planner:
                                 context=ctx, noise=z0, generator=gen)
             path = torch.as_tensor(found_path.latents, device=self.device)
             stats = found_path.stats()
-        elif cfg.planner == "graph":
+        elif cfg.planner in GRAPH_PLANNERS:
             assert self.graph is not None
             g_path = self.graph.search(s_enc.latent, g_enc.latent, connect=cfg.graph.connect,
                                        relaxation=cfg.graph.relaxation)
             k = cfg.waypoints if waypoints is None else waypoints
-            path = torch.as_tensor(even_waypoints(g_path.latents, k), device=self.device)
+            pick = even_waypoints(g_path.latents, k)
+            path = torch.as_tensor(g_path.latents[pick], device=self.device)
             stats = g_path.stats()
+            if cfg.planner == "graph-frames":
+                return self._recorded(g_path.nodes, pick, path, start, goal, s_enc, g_enc,
+                                      stats, t0, t_enc)
         else:
             path = interpolate(s0, s1, cfg.waypoints if waypoints is None else waypoints)
         t_search = time.perf_counter()
@@ -310,6 +320,34 @@ class Planner:
             raise PlanError(str(exc)) from exc
         return PlanResult(candidates=candidates, chosen=chosen, start=s_enc, goal=g_enc,
                           planner=cfg.planner, search=stats,
+                          timings={"encode": t_enc - t0, "search": t_search - t_enc,
+                                   "decode": t_dec - t_search, "score": t_score - t_dec,
+                                   "total": t_score - t0})
+
+    def _recorded(self, nodes: np.ndarray, pick: np.ndarray, path: torch.Tensor,
+                  start: np.ndarray, goal: np.ndarray, s_enc: Encoding, g_enc: Encoding,
+                  stats: dict[str, float | int], t0: float, t_enc: float) -> PlanResult:
+        """``graph-frames``: one candidate whose images are the recorded frames at the nodes
+        (the real start and goal at the ends), scored like a decoded plan."""
+        assert self.graph is not None
+        if self.cigan.config.context:
+            raise PlanError("planner graph-frames shows recorded frames, whose obstacles differ "
+                            "from this scene's (a C3IGAN's data); use planner graph")
+        t_search = time.perf_counter()
+        last = len(nodes) + 1  # path points: start, the nodes, goal
+        images = np.stack([start if i == 0 else goal if i == last
+                           else self.graph.frame(int(nodes[i - 1])) for i in pick])
+        frames = to_tensor(images, self.device)[None]  # (1, K+1, C, 64, 64)
+        z = torch.zeros(1, self.cigan.config.z_dim, device=self.device)
+        t_dec = time.perf_counter()
+        candidates = self._score(path[None], frames, z, start)
+        t_score = time.perf_counter()
+        chosen = 0
+        if self.config.select.startswith("index:") and self.config.select != "index:0":
+            raise PlanError(f"select {self.config.select}: planner graph-frames makes one "
+                            "candidate (index:0)")
+        return PlanResult(candidates=candidates, chosen=chosen, start=s_enc, goal=g_enc,
+                          planner="graph-frames", search=stats,
                           timings={"encode": t_enc - t0, "search": t_search - t_enc,
                                    "decode": t_dec - t_search, "score": t_score - t_dec,
                                    "total": t_score - t0})
@@ -345,16 +383,17 @@ class Planner:
 
 
 def even_waypoints(points: np.ndarray, k: int) -> np.ndarray:
-    """At most k+1 of a path's points (M, S), first and last kept, evenly spaced by length.
+    """Indices of at most k+1 of a path's points (M, S), first and last kept, evenly spaced
+    by length.
 
     Each pick is the path point nearest to i/k of the path's length, so every waypoint stays a
     node of the path (a recorded frame's encoding); repeats collapse, so a short path keeps
     fewer than k+1.
     """
     if len(points) <= k + 1:
-        return points
+        return np.arange(len(points))
     arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
     at = np.linspace(0.0, arc[-1], k + 1)
     pick = np.abs(arc[None, :] - at[:, None]).argmin(axis=1)  # (k+1,)
     pick[0], pick[-1] = 0, len(points) - 1
-    return points[np.unique(pick)]
+    return np.unique(pick)
