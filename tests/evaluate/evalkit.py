@@ -28,8 +28,10 @@ from plan_kit import one_thread  # noqa: E402 - after the path it is found on
 TEST_ACT: dict[str, Any] = {
     "max_steps": 3, "waypoints": 2, "n_plan_samples": 2,
     "plan_options": {"encode": {"restarts": 1, "steps": 1},
-                     "astar": {"max_nodes": 3, "neighbours": 4, "max_seconds": 0.5}}}
-"""ActConfig fields that make a debug execution take a fraction of a second."""
+                     "astar": {"max_nodes": 3, "neighbours": 4, "max_seconds": 0.5,
+                               "goal_radius": 1e3}}}
+"""ActConfig fields that make a debug execution take a fraction of a second (a debug model's
+latents have no scale to speak of: the huge goal radius makes every A* search end at once)."""
 
 
 def task_dict(task_id: str, domain: str = "block-wall", suite: str = "") -> dict[str, Any]:
