@@ -13,8 +13,9 @@ planner decodes it with G like any latent path. Why: a straight line between two
 passes through latents no frame maps to, where G fades the block out, and it goes through the
 wall; the nodes of this graph are latents of real frames (which G, with recalibrated BatchNorm,
 reconstructs), and an edge never joins two frames further apart than the data's own moves.
-Measured on the block-wall data (31.5k frames, small preset): none of the nearest-neighbour
-edges crosses the wall, and every one of the suite's 20 paths went around it.
+Measured on the block-wall data (31.5k frames, small preset, recalibrated): none of the 444k
+edges joins two states on either side of the wall, and every one of the suite's 20 paths goes
+around it (1.3–1.9× the straight line).
 
     graph = LatentGraph.build(cigan, DatasetIndex.open("data/block-wall"), GraphConfig())
     found = graph.search(start_latent, goal_latent)   # found.latents (M+2, S)
