@@ -10,7 +10,7 @@ Methods ``vpa eval --methods`` accepts (comma-separated; a batch-RL name keeps i
   the plan act toward the real goal image (``ActConfig.final_approach``; not in the paper);
 - ``vpa+PLANNER[+final][:hand|:first]``: a VPA method with another planner than the domain's
   (``vpa+graph``, ``vpa+graph+final``, ``vpa+astar:hand``; planners in
-  :data:`vpa.plan.planner.PLANNERS`, ``graph`` is ours);
+  :data:`vpa.plan.planner.PLANNERS`; ``graph`` and ``graph-frames`` are ours);
 - ``inverse-only``: the inverse model on the goal image, no plan (the paper's baseline);
 - ``batch-rl:STATE,REWARD,COUNT``: fitted Q-iteration (:mod:`vpa.act.batch_rl`), e.g.
   ``batch-rl:positions,real-r,2k``; ``batch-rl`` alone is the six rows of Table I.

@@ -12,10 +12,11 @@ nearest nodes; A* with the Euclidean heuristic (times ``relaxation``) finds the 
 planner decodes it with G like any latent path. Why: a straight line between two encodings
 passes through latents no frame maps to, where G fades the block out, and it goes through the
 wall; the nodes of this graph are latents of real frames (which G, with recalibrated BatchNorm,
-reconstructs), and an edge never joins two frames further apart than the data's own moves.
-Measured on the block-wall data (31.5k frames, small preset, recalibrated): none of the 444k
-edges joins two states on either side of the wall, and every one of the suite's 20 paths goes
-around it (1.3–1.9× the straight line).
+reconstructs), and its edges join frames about as far apart as the data's own moves.
+Measured on the block-wall data (31.5k frames, small preset, recalibrated): the longest of
+the 444k edges joins block positions 0.073 apart (a recorded move: up to 0.071), none joins
+two states on either side of the wall, and every one of the suite's 20 paths goes around it
+(1.3–1.9× the straight line).
 
     graph = LatentGraph.build(cigan, DatasetIndex.open("data/block-wall"), GraphConfig())
     found = graph.search(start_latent, goal_latent)   # found.latents (M+2, S)
