@@ -153,3 +153,31 @@ def test_graph_frames_plan_shows_the_recorded_frames_at_its_nodes(kit: Kit) -> N
     with pytest.raises(PlanError, match="one candidate"):
         Planner(g, PlanConfig(planner="graph-frames", select="index:2"), domain=DOMAIN,
                 graph=graph).plan(start, goal)
+
+
+def test_graph_for_run_caches_the_graph_in_the_run_and_rebuilds_a_bad_cache(
+        kit: Kit, tmp_path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    import shutil
+
+    from vpa.plan.graph import CACHE_DIR, graph_for_run
+
+    run = tmp_path / "cigan"
+    shutil.copytree(kit.cigan, run)
+    g = kit.load_cigan()
+    cfg = GraphConfig(neighbours=3)
+    first = graph_for_run(g, cfg, str(kit.dataset), run)
+    (cached,) = (run / CACHE_DIR).glob("*.npz")
+    with monkeypatch.context() as m:  # read back, not rebuilt
+        m.setattr(LatentGraph, "build", classmethod(lambda *a, **k: pytest.fail("rebuilt")))
+        again = graph_for_run(g, cfg, str(kit.dataset), run)
+    for name in ("latents", "rows", "indptr", "indices", "weights"):
+        np.testing.assert_array_equal(getattr(again, name), getattr(first, name))
+    np.testing.assert_array_equal(again.frame(int(again.rows[0])),
+                                  DatasetIndex.open(kit.dataset).frames[again.rows[0]])
+    graph_for_run(g, GraphConfig(neighbours=4), str(kit.dataset), run)  # other settings
+    assert len(list((run / CACHE_DIR).glob("*.npz"))) == 2
+    cached.write_bytes(b"not a graph")  # a damaged cache is rebuilt, not trusted
+    rebuilt = graph_for_run(g, cfg, str(kit.dataset), run)
+    np.testing.assert_array_equal(rebuilt.indices, first.indices)
+    assert LatentGraph.load(cached) is not None
+    assert not list((run / CACHE_DIR).glob("*.partial"))

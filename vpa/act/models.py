@@ -129,8 +129,9 @@ class Models:
         cigan = self.require_cigan("the graph planner")
         key = config.key()
         if key not in self._graphs:
-            trained_on = self.provenance.get("cigan", {}).get("dataset", "")
-            self._graphs[key] = graph_for_run(cigan, config, trained_on)
+            prov = self.provenance.get("cigan", {})
+            self._graphs[key] = graph_for_run(cigan, config, prov.get("dataset", ""),
+                                              prov.get("path") or None)
         return self._graphs[key]
 
     def require_cigan(self, why: str) -> CIGAN:

@@ -119,7 +119,8 @@ def run(args: argparse.Namespace) -> int:
     if config.planner in GRAPH_PLANNERS:
         from vpa.plan.graph import graph_for_run
 
-        graph = graph_for_run(cigan, config.graph, prov["cigan"].get("dataset", ""))
+        graph = graph_for_run(cigan, config.graph, prov["cigan"].get("dataset", ""),
+                              prov["cigan"].get("path") or None)
     planner = Planner(cigan, config, classifier=classifier, domain=domain, graph=graph)
     result = planner.plan(start.image, goal.image, context=context)
     ctx_used = context if cigan.config.context else None

@@ -26,20 +26,27 @@ Shape legend: N nodes (frames), S latent size, K neighbours.
 
 from __future__ import annotations
 
+import hashlib
 import heapq
+import json
+import os
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
 
-from vpa.data.index import DatasetIndex
+from vpa.data.index import DatasetIndex, file_sha256
 from vpa.data.loaders import images_to_float
 from vpa.errors import PlanError
 from vpa.models.cigan import CIGAN
 
 ENCODE_BATCH = 512
 DISTANCE_ROWS = 1024
+CACHE_DIR = "graph-cache"
+"""Where :func:`graph_for_run` keeps built graphs inside a CIGAN run folder."""
+_ARRAYS = ("latents", "rows", "indptr", "indices", "weights")
 
 
 @dataclass(frozen=True)
@@ -183,6 +190,39 @@ class LatentGraph:
         return cls(latents, rows, indptr, j.astype(np.int64), weights,
                    time.perf_counter() - t0, frames=frames)
 
+    def save(self, path: Path) -> bool:
+        """Write the graph (not its frames) to ``path`` atomically; False when it cannot be."""
+        tmp = path.with_name(path.name + ".partial")
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with tmp.open("wb") as f:
+                np.savez(f, **{k: getattr(self, k) for k in _ARRAYS})
+                f.flush()
+                os.fsync(f.fileno())
+            tmp.replace(path)
+        except OSError:
+            tmp.unlink(missing_ok=True)
+            return False
+        return True
+
+    @classmethod
+    def load(cls, path: Path, frames: np.ndarray | None = None) -> LatentGraph | None:
+        """A graph written by :meth:`save`, or None when there is none or it is unreadable."""
+        if not path.is_file():
+            return None
+        t0 = time.perf_counter()
+        try:
+            with np.load(path) as z:
+                arrays = {k: z[k] for k in _ARRAYS}
+        except (OSError, ValueError, KeyError):
+            return None
+        n = len(arrays["latents"])
+        if (len(arrays["rows"]) != n or len(arrays["indptr"]) != n + 1
+                or len(arrays["indices"]) != len(arrays["weights"])
+                or (frames is not None and n and int(arrays["rows"].max()) >= len(frames))):
+            return None
+        return cls(**arrays, build_seconds=time.perf_counter() - t0, frames=frames)
+
     def frame(self, row: int) -> np.ndarray:
         """The recorded frame of dataset row ``row`` (uint8 (64, 64, C)).
 
@@ -245,8 +285,14 @@ class LatentGraph:
                         "episodes that join them or plan with --planner interpolate")
 
 
-def graph_for_run(cigan: CIGAN, config: GraphConfig, trained_on: str) -> LatentGraph:
+def graph_for_run(cigan: CIGAN, config: GraphConfig, trained_on: str,
+                  run: str | Path | None = None) -> LatentGraph:
     """The graph of ``config.dataset``, or else of ``trained_on`` (the CIGAN run's dataset).
+
+    With ``run`` (the CIGAN's run folder) the built graph is kept in ``run/graph-cache/`` under
+    a key of the checkpoint's and the index's sha256 and the graph settings, and read back from
+    there next time (a projection: delete it and it is rebuilt). A cache that cannot be written
+    (a read-only run) is skipped; one that cannot be read is rebuilt.
 
     Raises:
         PlanError: neither names a dataset.
@@ -256,7 +302,21 @@ def graph_for_run(cigan: CIGAN, config: GraphConfig, trained_on: str) -> LatentG
     if not folder:
         raise PlanError("the graph planner needs the frames the CIGAN was trained on and its "
                         "run records no dataset; set graph.dataset=DIR")
-    return LatentGraph.build(cigan, DatasetIndex.open(folder), config)
+    index = DatasetIndex.open(folder)
+    cache = None
+    run_dir = Path(run) if run is not None else None
+    ckpt = run_dir / "checkpoints" / "last.pt" if run_dir is not None else None
+    if run_dir is not None and ckpt is not None and ckpt.is_file():
+        key = hashlib.sha256(json.dumps([file_sha256(ckpt), index.index_sha256,
+                                         list(config.key())]).encode()).hexdigest()[:16]
+        cache = run_dir / CACHE_DIR / f"{key}.npz"
+        loaded = LatentGraph.load(cache, index.frames)
+        if loaded is not None:
+            return loaded
+    graph = LatentGraph.build(cigan, index, config)
+    if cache is not None:
+        graph.save(cache)
+    return graph
 
 
 def encode_frames(cigan: CIGAN, frames: np.ndarray, rows: np.ndarray) -> np.ndarray:
