@@ -101,7 +101,7 @@ def test_c3igan_refuses_episodes_without_context(walls: Path, make_episode,
     (["vae", "--preset", "huge"], r"preset 'huge' is not one of \['debug', 'paper'"),
     (["vae", "--set", "latent=3"], r"VAEConfig: unknown config key\(s\) \['latent'\]"),
     (["vae", "--set", "latent_dim"], "--set 'latent_dim': expected KEY=VALUE"),
-    (["inverse", "--cigan", "runs/x"], "--cigan is for the classifier"),
+    (["vae", "--cigan", "runs/x"], "--cigan is for the classifier"),
 ])
 def test_bad_job_is_one_clear_line(args: list[str], match: str, tmp_path: Path,
                                    capsys: pytest.CaptureFixture[str]) -> None:

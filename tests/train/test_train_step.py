@@ -105,6 +105,28 @@ def test_classifier_with_generated_negatives(block_wall: Path, tmp_path: Path) -
     assert logged[-1]["loss"] < 0.7 * logged[0]["loss"]
 
 
+def test_inverse_with_imagined_targets(block_wall: Path, tmp_path: Path) -> None:
+    torch.manual_seed(0)
+    data = load_train_data(block_wall)
+    cigan = make_job(debug_config("cigan", block_wall, tmp_path / "g"), data, torch.device("cpu"))
+    save(tmp_path / "g" / "checkpoints" / "last.pt", model_name="cigan", model=cigan.model,
+         optimizers={}, epoch=0, step=0)
+    plain: Any = make_job(debug_config("inverse", block_wall, tmp_path / "p"), data,
+                          torch.device("cpu"))
+    cfg = debug_config("inverse", block_wall, tmp_path / "i", cigan_model=str(tmp_path / "g"))
+    job: Any = make_job(cfg, data, torch.device("cpu"))
+    batch = next(job.batches("train", 0))
+    assert plain._with_imagined_targets(batch, torch.Generator()) is batch
+    mixed = job._with_imagined_targets(batch, torch.Generator().manual_seed(0))
+    same = (mixed["next_obs"] == batch["next_obs"]).flatten(1).all(1)  # (B,)
+    assert 0 < int((~same).sum()) < len(same)  # about half the targets are imagined
+    assert torch.equal(mixed["obs"], batch["obs"])  # the current observation stays real
+    assert torch.equal(mixed["action"], batch["action"])
+    logged = run_steps(job, batch)
+    assert logged[-1]["loss"] < logged[0]["loss"]
+    assert job.provenance()["cigan_model"] == str(tmp_path / "g")
+
+
 def test_classifier_random_negatives_are_perturbed_like_positives(block_wall: Path,
                                                                   tmp_path: Path) -> None:
     """The perturbation must not give the label away (it did: "noisy = feasible")."""

@@ -29,7 +29,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-steps-per-epoch", type=int)
     p.add_argument("--device", help="cpu | cuda | auto")
     p.add_argument("--threads", type=int, help="torch CPU threads")
-    p.add_argument("--cigan", dest="cigan_model", help="classifier: CIGAN run for negatives")
+    p.add_argument("--cigan", dest="cigan_model",
+                   help="classifier: CIGAN run for negatives; inverse: CIGAN run whose images "
+                        "of the targets replace half of them (ours)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="model config field, e.g. --set z_dim=0 --set context=true")
     p.add_argument("--json", action="store_true", help="print the result as JSON")

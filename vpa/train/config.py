@@ -37,7 +37,8 @@ class TrainConfig:
         threads: torch CPU threads (0: torch's default).
         model_overrides: model config fields to replace (e.g. ``{"z_dim": 0}``); channels,
             action range and context are filled in from the dataset unless given here.
-        cigan_model: for the classifier: a CIGAN run whose generated pairs serve as negatives.
+        cigan_model: for the classifier: a CIGAN run whose generated pairs serve as negatives;
+            for the inverse model: one whose images of the targets replace half of them.
     """
 
     model: str

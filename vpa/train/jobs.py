@@ -231,12 +231,73 @@ class CiganJob(Job):
         return grid([to_uint8(o), to_uint8(o2)])
 
 
+def _load_generator(cfg: TrainConfig, data: TrainData, device: torch.device
+                    ) -> tuple[cigan_mod.CIGAN | None, str]:
+    """The CIGAN of ``--cigan`` (eval mode) and its checkpoint's sha256, or (None, '')."""
+    if not cfg.cigan_model:
+        return None, ""
+    from vpa.train.checkpoint import checkpoint_path, load_model
+
+    g = load_model(cfg.cigan_model, map_location=device)
+    if not isinstance(g, cigan_mod.CIGAN):
+        raise TrainError(f"{cfg.cigan_model}: not a CIGAN run (--cigan wants the run "
+                         "directory of `vpa train cigan ...`)")
+    if g.config.channels != data.channels:
+        raise TrainError(f"{cfg.cigan_model}: a CIGAN of {g.config.channels}-channel "
+                         f"images; {cfg.dataset} has {data.channels} channels")
+    if g.config.context and not data.has_context:
+        raise TrainError(f"{cfg.cigan_model}: a C3IGAN needs context images and "
+                         f"{cfg.dataset} has none")
+    return g.eval(), file_sha256(checkpoint_path(cfg.cigan_model))
+
+
+def _generator_provenance(cfg: TrainConfig, sha256: str) -> dict[str, Any]:
+    return {"cigan_model": cfg.cigan_model, "cigan_checkpoint_sha256": sha256} if sha256 else {}
+
+
 # --- inverse model ---------------------------------------------------------------------------
+GENERATED_TARGET_SHARE = 0.5
+"""With ``--cigan``: the share of each inverse-model batch whose target is imagined."""
+
+
 class InverseJob(Job):
-    """M(o, o′) → u on labelled transitions only."""
+    """M(o, o′) → u on labelled transitions only.
+
+    With ``--cigan`` (ours, not in the paper), in :data:`GENERATED_TARGET_SHARE` of each
+    batch's rows the target o′ is replaced by the CIGAN's image of it, G(z, Q(o′), Q(o′)), so
+    that the model also learns to act toward the kind of image a plan shows (the current
+    observation o stays real, as in execution). Held-out figures use real pairs only.
+    """
 
     name = "inverse"
     samples_kind = "labelled"
+
+    def __init__(self, cfg: TrainConfig, data: TrainData, device: torch.device) -> None:
+        super().__init__(cfg, data, device)
+        self.generator_model, self.generator_sha256 = _load_generator(cfg, data, device)
+
+    @property
+    def needs_context(self) -> bool:
+        """A C3IGAN draws the imagined targets onto the batch's context images."""
+        return self.generator_model is not None and bool(self.generator_model.config.context)
+
+    def provenance(self) -> dict[str, Any]:
+        """The CIGAN checkpoint of the imagined targets (path and sha256), if any."""
+        return _generator_provenance(self.cfg, self.generator_sha256)
+
+    def _with_imagined_targets(self, batch: dict[str, Tensor], gen: torch.Generator
+                               ) -> dict[str, Tensor]:
+        g = self.generator_model
+        if g is None:
+            return batch
+        target = batch[NEXT_OBS]
+        with torch.no_grad():
+            s = g.encode_q(target)
+            ctx = batch.get(CONTEXT) if g.config.context else None
+            imagined, _ = g.generate(s, s, None, ctx, generator=gen)
+            pick = torch.rand(target.shape[0], generator=gen, device=target.device)
+            pick = (pick < GENERATED_TARGET_SHARE).view(-1, 1, 1, 1)
+        return {**batch, NEXT_OBS: torch.where(pick, imagined, target)}
 
     def check_data(self) -> None:
         if not self.data.has_labelled:
@@ -256,7 +317,8 @@ class InverseJob(Job):
 
     def step(self, batch: dict[str, Tensor], opt: dict[str, torch.optim.Optimizer], epoch: int,
              gen: torch.Generator) -> dict[str, float]:
-        return _single_step(self.model, inv_mod.losses, batch, opt["main"])
+        return _single_step(self.model, inv_mod.losses, self._with_imagined_targets(batch, gen),
+                            opt["main"])
 
     @torch.no_grad()
     def evaluate(self, epoch: int, gen: torch.Generator) -> dict[str, float]:
@@ -293,23 +355,7 @@ class ClassifierJob(Job):
 
     def __init__(self, cfg: TrainConfig, data: TrainData, device: torch.device) -> None:
         super().__init__(cfg, data, device)
-        self.generator_model: cigan_mod.CIGAN | None = None
-        self.generator_sha256 = ""
-        if cfg.cigan_model:
-            from vpa.train.checkpoint import checkpoint_path, load_model
-
-            g = load_model(cfg.cigan_model, map_location=device)
-            if not isinstance(g, cigan_mod.CIGAN):
-                raise TrainError(f"{cfg.cigan_model}: not a CIGAN run (--cigan wants the run "
-                                 "directory of `vpa train cigan ...`)")
-            if g.config.channels != data.channels:
-                raise TrainError(f"{cfg.cigan_model}: a CIGAN of {g.config.channels}-channel "
-                                 f"images; {cfg.dataset} has {data.channels} channels")
-            if g.config.context and not data.has_context:
-                raise TrainError(f"{cfg.cigan_model}: a C3IGAN needs context images and "
-                                 f"{cfg.dataset} has none")
-            self.generator_model = g
-            self.generator_sha256 = file_sha256(checkpoint_path(cfg.cigan_model))
+        self.generator_model, self.generator_sha256 = _load_generator(cfg, data, device)
 
     @property
     def needs_context(self) -> bool:
@@ -318,10 +364,7 @@ class ClassifierJob(Job):
 
     def provenance(self) -> dict[str, Any]:
         """The CIGAN checkpoint of the generated negatives (path and sha256), if any."""
-        if self.generator_model is None:
-            return {}
-        return {"cigan_model": self.cfg.cigan_model, "cigan_checkpoint_sha256":
-                self.generator_sha256}
+        return _generator_provenance(self.cfg, self.generator_sha256)
 
     def _generate(self, batch: dict[str, Tensor], gen: torch.Generator) -> tuple[Tensor, Tensor]:
         g = self.generator_model
@@ -436,9 +479,9 @@ def check_job(cfg: TrainConfig) -> None:
                          "(the Q-network is fitted per goal by the batch-RL baseline)")
     make_config(cfg.model, cfg.preset)  # preset name check with the model's own message
     check_keys(entry(cfg.model).config, cfg.model_overrides)  # values are checked with data
-    if cfg.cigan_model and cfg.model != "classifier":
-        raise TrainError(f"--cigan is for the classifier (generated negatives), not for "
-                         f"{cfg.model!r}; drop it")
+    if cfg.cigan_model and cfg.model not in ("classifier", "inverse"):
+        raise TrainError(f"--cigan is for the classifier (generated negatives) and the inverse "
+                         f"model (imagined targets), not for {cfg.model!r}; drop it")
 
 
 def make_job(cfg: TrainConfig, data: TrainData, device: torch.device) -> Job:
