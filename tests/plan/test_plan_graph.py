@@ -163,6 +163,7 @@ def test_graph_for_run_caches_the_graph_in_the_run_and_rebuilds_a_bad_cache(
 
     run = tmp_path / "cigan"
     shutil.copytree(kit.cigan, run)
+    shutil.rmtree(run / CACHE_DIR, ignore_errors=True)  # another test's graph of the kit
     g = kit.load_cigan()
     cfg = GraphConfig(neighbours=3)
     first = graph_for_run(g, cfg, str(kit.dataset), run)
