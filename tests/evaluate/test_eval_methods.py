@@ -98,3 +98,15 @@ def test_planner_methods() -> None:
     assert outcome_label("vpa", "index:2", "graph", "block-wall", True) == (
         "vpa+graph+final:hand", 2)
     assert title("vpa+graph+final") == "VPA [graph] + final approach (autoselected plan)"
+
+
+def test_graph_frames_hand_runs_its_one_candidate() -> None:
+    from vpa.evaluate.run import jobs_of
+    from vpa.evaluate.suites import load_suite
+
+    suite = load_suite("block-wall").head(2)
+    jobs = jobs_of(suite, parse_methods("vpa+graph-frames:hand,vpa+graph:hand"), 8)
+    per = {m: sorted(j.candidate for j in jobs if j.method.name == m and
+                     j.task.task_id == suite.tasks[0].task_id)
+           for m in ("vpa+graph-frames:hand", "vpa+graph:hand")}
+    assert per == {"vpa+graph-frames:hand": [0], "vpa+graph:hand": list(range(8))}

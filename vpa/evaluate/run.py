@@ -237,7 +237,9 @@ def jobs_of(suite: Suite, methods: Sequence[Method], hand_candidates: int) -> li
     for task in suite.tasks:
         for m in methods:
             if m.select == "hand":
-                out += [Job(task, m, k) for k in range(max(1, hand_candidates))]
+                # graph-frames makes one candidate (the recorded frames), whatever the noise
+                n = 1 if m.planner == "graph-frames" else max(1, hand_candidates)
+                out += [Job(task, m, k) for k in range(n)]
             else:
                 out.append(Job(task, m))
     return out
