@@ -177,8 +177,10 @@ def test_graph_for_run_caches_the_graph_in_the_run_and_rebuilds_a_bad_cache(
                                   DatasetIndex.open(kit.dataset).frames[again.rows[0]])
     graph_for_run(g, GraphConfig(neighbours=4), str(kit.dataset), run)  # other settings
     assert len(list((run / CACHE_DIR).glob("*.npz"))) == 2
-    cached.write_bytes(b"not a graph")  # a damaged cache is rebuilt, not trusted
-    rebuilt = graph_for_run(g, cfg, str(kit.dataset), run)
-    np.testing.assert_array_equal(rebuilt.indices, first.indices)
+    good = cached.read_bytes()
+    for damaged in (b"not a graph", good[: len(good) // 2]):  # a damaged cache is rebuilt
+        cached.write_bytes(damaged)
+        rebuilt = graph_for_run(g, cfg, str(kit.dataset), run)
+        np.testing.assert_array_equal(rebuilt.indices, first.indices)
     assert LatentGraph.load(cached) is not None
     assert not list((run / CACHE_DIR).glob("*.partial"))

@@ -31,6 +31,7 @@ import heapq
 import json
 import os
 import time
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -192,7 +193,7 @@ class LatentGraph:
 
     def save(self, path: Path) -> bool:
         """Write the graph (not its frames) to ``path`` atomically; False when it cannot be."""
-        tmp = path.with_name(path.name + ".partial")
+        tmp = path.with_name(f"{path.name}.{os.getpid()}.partial")  # one per writer
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             with tmp.open("wb") as f:
@@ -214,7 +215,7 @@ class LatentGraph:
         try:
             with np.load(path) as z:
                 arrays = {k: z[k] for k in _ARRAYS}
-        except (OSError, ValueError, KeyError):
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
             return None
         n = len(arrays["latents"])
         if (len(arrays["rows"]) != n or len(arrays["indptr"]) != n + 1
