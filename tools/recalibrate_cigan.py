@@ -23,12 +23,13 @@ import numpy as np
 import torch
 
 from vpa.errors import VpaError
-from vpa.models.cigan import CIGAN, foreground_l1, recalibrate_batchnorm
-from vpa.models.common import NEXT_OBS, OBS
+from vpa.models.cigan import CIGAN, foreground_l1
+from vpa.models.common import CONTEXT, NEXT_OBS, OBS
+from vpa.plan.graph import CACHE_DIR
 from vpa.train import checkpoint
 from vpa.train.config import TrainConfig
 from vpa.train.data import load_train_data
-from vpa.train.jobs import RECALIBRATION_BATCHES
+from vpa.train.jobs import CiganJob, make_job
 
 
 def held_out_l1(model: CIGAN, batches: list[dict[str, torch.Tensor]]) -> float:
@@ -38,7 +39,7 @@ def held_out_l1(model: CIGAN, batches: list[dict[str, torch.Tensor]]) -> float:
     with torch.no_grad():
         for b in batches:
             o, o2 = model.generate(model.encode_q(b[OBS]), model.encode_q(b[NEXT_OBS]), None,
-                                   b.get("context") if model.config.context else None,
+                                   b.get(CONTEXT) if model.config.context else None,
                                    generator=torch.Generator().manual_seed(0))
             errs.append(foreground_l1(torch.cat([o, o2]), torch.cat([b[OBS], b[NEXT_OBS]]),
                                       model.scene_image()))
@@ -70,21 +71,21 @@ def main(argv: list[str] | None = None) -> int:
                 raise VpaError(f"{args.dataset} is not the dataset {args.run} was trained on "
                                "(index hash differs); pass that dataset")
         epoch = int(payload["epoch"])
-        rng = np.random.default_rng([cfg.seed, epoch, 0])
-        context = bool(model.config.context)
-        train = list(itertools.islice(data.batches("pairs", "train", cfg.batch_size, rng,
-                                                   max_batches=cfg.max_steps_per_epoch,
-                                                   context=context), RECALIBRATION_BATCHES))
+        job = make_job(cfg, data, torch.device("cpu"))
+        assert isinstance(job, CiganJob)
+        job.model = model  # the trained model, as the saved model.json builds it
         val = list(itertools.islice(data.batches("pairs", "val", cfg.batch_size,
-                                                 np.random.default_rng(1), context=context), 8))
+                                                 np.random.default_rng(1),
+                                                 context=job.needs_context), 8))
         before = held_out_l1(model, val)
-        gen = torch.Generator().manual_seed(cfg.seed * 7919 + epoch)
-        pairs = recalibrate_batchnorm(model, train, generator=gen)
+        # the trainer's batches and random source after its last epoch
+        pairs = job.recalibrate(epoch, torch.Generator().manual_seed(cfg.seed * 7919 + epoch))
         after = held_out_l1(model, val)
         tmp = args.out.with_name(args.out.name + ".partial")
         if tmp.exists():
             shutil.rmtree(tmp)
-        shutil.copytree(args.run, tmp)
+        # a graph cache is keyed by the old checkpoint: it would never be read again
+        shutil.copytree(args.run, tmp, ignore=shutil.ignore_patterns(CACHE_DIR))
         payload["model"] = model.state_dict()
         torch.save(payload, tmp / checkpoint.CKPT_DIR / checkpoint.LAST)
         run_cfg = json.loads((tmp / "config.json").read_text())

@@ -2,28 +2,17 @@
 
 from __future__ import annotations
 
-import importlib.util
 import itertools
-from pathlib import Path
 
 import numpy as np
+from toolkit import ROOT, load_tool
 
 from vpa.act.task import make_task_env
 from vpa.evaluate.suites import load_suite, segment_crosses_box, wall_box
 
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def _tool():  # type: ignore[no-untyped-def]
-    spec = importlib.util.spec_from_file_location("oracle_plans", ROOT / "tools/oracle_plans.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
 
 def test_oracle_path_avoids_the_wall_in_hops_no_longer_than_the_spacing() -> None:
-    tool = _tool()
+    tool = load_tool("oracle_plans")
     suite = load_suite(ROOT / "suites/block-wall.json")
     for task in suite.tasks[:5]:
         with make_task_env(task) as env:

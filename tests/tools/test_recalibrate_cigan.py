@@ -2,32 +2,24 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import sys
 from pathlib import Path
 
 import pytest
 import torch
+from toolkit import ROOT, load_tool
 
-ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tests" / "plan"))  # plan_kit
-from plan_kit import one_thread, trained_models  # noqa: E402 - after the path it is found on
+from plan_kit import one_thread, trained_models
 
-from vpa.train.checkpoint import load_model  # noqa: E402
-
-
-def _tool():  # type: ignore[no-untyped-def]
-    spec = importlib.util.spec_from_file_location("recal", ROOT / "tools/recalibrate_cigan.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+from vpa.train.checkpoint import load_model
 
 
 def test_copy_gets_fresh_statistics_and_the_original_is_untouched(
         tmp_path_factory: pytest.TempPathFactory, tmp_path: Path,
         capsys: pytest.CaptureFixture[str]) -> None:
+    tool = load_tool("recalibrate_cigan")
     with one_thread():
         kit = trained_models(tmp_path_factory.getbasetemp())
         last = kit.cigan / "checkpoints" / "last.pt"
@@ -44,7 +36,7 @@ def test_copy_gets_fresh_statistics_and_the_original_is_untouched(
         shutil.copytree(kit.cigan, old)
         torch.save(payload, old / "checkpoints" / "last.pt")
         out = tmp_path / "new"
-        assert _tool().main([str(old), str(kit.dataset), "--out", str(out)]) == 0
+        assert tool.main([str(old), str(kit.dataset), "--out", str(out)]) == 0
         got = json.loads(capsys.readouterr().out)
         assert got["held_out_l1_after"] < got["held_out_l1_before"]
         assert last.read_bytes() == before
@@ -56,5 +48,5 @@ def test_copy_gets_fresh_statistics_and_the_original_is_untouched(
         assert json.loads((out / "config.json").read_text())["out"] == str(out)
         assert not (tmp_path / "new.partial").exists()
         # never over an existing folder
-        assert _tool().main([str(old), str(kit.dataset), "--out", str(out)]) == 2
+        assert tool.main([str(old), str(kit.dataset), "--out", str(out)]) == 2
         assert "exists" in capsys.readouterr().err

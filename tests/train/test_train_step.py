@@ -89,12 +89,17 @@ def test_inverse_two_block_learns_the_choice(two_block: Path, tmp_path: Path) ->
     assert logged[-1]["ce"] < 0.99 * logged[0]["ce"]
 
 
+def saved_cigan(block_wall: Path, run: Path, data: Any) -> None:
+    """An untrained debug CIGAN saved as a run's last checkpoint (for --cigan)."""
+    cigan = make_job(debug_config("cigan", block_wall, run), data, torch.device("cpu"))
+    save(run / "checkpoints" / "last.pt", model_name="cigan", model=cigan.model,
+         optimizers={}, epoch=0, step=0)
+
+
 def test_classifier_with_generated_negatives(block_wall: Path, tmp_path: Path) -> None:
     torch.manual_seed(0)
     data = load_train_data(block_wall)
-    cigan = make_job(debug_config("cigan", block_wall, tmp_path / "g"), data, torch.device("cpu"))
-    save(tmp_path / "g" / "checkpoints" / "last.pt", model_name="cigan", model=cigan.model,
-         optimizers={}, epoch=0, step=0)
+    saved_cigan(block_wall, tmp_path / "g", data)
     cfg = debug_config("classifier", block_wall, tmp_path / "c", cigan_model=str(tmp_path / "g"))
     job: Any = make_job(cfg, data, torch.device("cpu"))
     batch = next(job.batches("train", 0))
@@ -108,9 +113,7 @@ def test_classifier_with_generated_negatives(block_wall: Path, tmp_path: Path) -
 def test_inverse_with_imagined_targets(block_wall: Path, tmp_path: Path) -> None:
     torch.manual_seed(0)
     data = load_train_data(block_wall)
-    cigan = make_job(debug_config("cigan", block_wall, tmp_path / "g"), data, torch.device("cpu"))
-    save(tmp_path / "g" / "checkpoints" / "last.pt", model_name="cigan", model=cigan.model,
-         optimizers={}, epoch=0, step=0)
+    saved_cigan(block_wall, tmp_path / "g", data)
     plain: Any = make_job(debug_config("inverse", block_wall, tmp_path / "p"), data,
                           torch.device("cpu"))
     cfg = debug_config("inverse", block_wall, tmp_path / "i", cigan_model=str(tmp_path / "g"))

@@ -59,8 +59,8 @@ class ActConfig:
 
     Attributes:
         method: ``vpa`` (plan, then track the plan) or ``inverse-only`` (track the goal).
-        planner: ``interpolate``, ``astar`` or ``graph`` (A* over the encodings of the
-            CIGAN's recorded frames; ours, :mod:`vpa.plan.graph`).
+        planner: ``interpolate``, ``astar``, ``graph`` or ``graph-frames`` (A* over the
+            encodings of the CIGAN's recorded frames; ours, :mod:`vpa.plan.graph`).
         steps_per_waypoint: inverse-model steps toward each waypoint.
         replan: replan from each new observation (True) or advance on the plan (False).
         max_steps: step budget (actions).

@@ -33,7 +33,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="make_env parameter for --seed tasks, e.g. --env-param wall=random")
     p.add_argument("--planner", default="interpolate",
                    help="interpolate | astar | graph (A* over the CIGAN's encoded training "
-                        "frames; ours)")
+                        "frames; ours) | graph-frames (the same path shown as the recorded "
+                        "frames)")
     p.add_argument("--waypoints", type=int, default=16, help="interpolation: transitions")
     p.add_argument("--steps-per-waypoint", type=int, default=1)
     p.add_argument("--replan", action="store_true", help="replan from every new observation")

@@ -44,7 +44,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="suite file or kind: two-block | block-wall | rope-static | rope-moving")
     p.add_argument("--methods", action="append", default=[],
                    help="comma-separated: vpa, vpa:hand, vpa:first (each also as vpa+final..., "
-                        "the steps left after the plan toward the real goal), inverse-only, "
+                        "the steps left after the plan toward the real goal, and with a planner "
+                        "first: vpa+graph, vpa+graph-frames+final, vpa+astar:hand), inverse-only, "
                         "batch-rl:STATE,REWARD,COUNT (e.g. batch-rl:positions,real-r,2k), "
                         "batch-rl (the six of Table I)")
     p.add_argument("--out", help="run folder (an existing run is resumed)")

@@ -68,7 +68,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "or the CIGAN's training domain)")
     p.add_argument("--planner", default="interpolate",
                    help="interpolate | astar | graph (A* over the CIGAN's encoded training "
-                        "frames; ours)")
+                        "frames; ours) | graph-frames (the same path shown as the recorded "
+                        "frames)")
     p.add_argument("--waypoints", type=int, default=16, help="interpolation: transitions")
     p.add_argument("--samples", type=int, default=8, help="candidate plans (noise samples)")
     p.add_argument("--select", default="auto", help="auto | first | index:K")

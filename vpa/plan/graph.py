@@ -175,10 +175,10 @@ class LatentGraph:
         dst = [knn.ravel()]
         node_of = np.full(n_all, -1, dtype=np.int64)
         node_of[rows] = np.arange(n)
-        a = node_of[np.clip(index.column("frame"), 0, n_all - 1)]
-        b_raw = index.column("next_frame")
-        b = np.where(b_raw >= 0, node_of[np.clip(b_raw, 0, n_all - 1)], -1)
-        recorded = (a >= 0) & (b >= 0) & (b_raw >= 0)
+        a = node_of[index.column("frame")]
+        b_raw = index.column("next_frame")  # -1 after an episode's last frame
+        b = np.where(b_raw >= 0, node_of[np.maximum(b_raw, 0)], -1)
+        recorded = (a >= 0) & (b >= 0)  # both ends are nodes (not left out by max_frames)
         src.append(a[recorded])
         dst.append(b[recorded])
         i = np.concatenate(src + dst)  # both directions
@@ -299,18 +299,18 @@ def graph_for_run(cigan: CIGAN, config: GraphConfig, trained_on: str,
         PlanError: neither names a dataset.
         DatasetError: the dataset is missing or its index is stale.
     """
+    from vpa.train.checkpoint import checkpoint_path  # here: vpa.train loads the trainer
+
     folder = config.dataset or trained_on
     if not folder:
         raise PlanError("the graph planner needs the frames the CIGAN was trained on and its "
                         "run records no dataset; set graph.dataset=DIR")
     index = DatasetIndex.open(folder)
     cache = None
-    run_dir = Path(run) if run is not None else None
-    ckpt = run_dir / "checkpoints" / "last.pt" if run_dir is not None else None
-    if run_dir is not None and ckpt is not None and ckpt.is_file():
-        key = hashlib.sha256(json.dumps([file_sha256(ckpt), index.index_sha256,
+    if run is not None and checkpoint_path(run).is_file():
+        key = hashlib.sha256(json.dumps([file_sha256(checkpoint_path(run)), index.index_sha256,
                                          list(config.key())]).encode()).hexdigest()[:16]
-        cache = run_dir / CACHE_DIR / f"{key}.npz"
+        cache = Path(run) / CACHE_DIR / f"{key}.npz"
         loaded = LatentGraph.load(cache, index.frames)
         if loaded is not None:
             return loaded

@@ -160,7 +160,7 @@ class PlanResult:
         chosen: index of the selected candidate.
         start: the start's encoding.
         goal: the goal's encoding.
-        planner: ``interpolate``, ``astar`` or ``graph``.
+        planner: ``interpolate``, ``astar``, ``graph`` or ``graph-frames``.
         search: A* counters (empty for interpolation).
         timings: seconds per stage (``encode``, ``search``, ``decode``, ``score``, ``total``).
     """
@@ -320,9 +320,7 @@ class Planner:
             raise PlanError(str(exc)) from exc
         return PlanResult(candidates=candidates, chosen=chosen, start=s_enc, goal=g_enc,
                           planner=cfg.planner, search=stats,
-                          timings={"encode": t_enc - t0, "search": t_search - t_enc,
-                                   "decode": t_dec - t_search, "score": t_score - t_dec,
-                                   "total": t_score - t0})
+                          timings=_timings(t0, t_enc, t_search, t_dec, t_score))
 
     def _recorded(self, nodes: np.ndarray, pick: np.ndarray, path: torch.Tensor,
                   start: np.ndarray, goal: np.ndarray, s_enc: Encoding, g_enc: Encoding,
@@ -333,6 +331,9 @@ class Planner:
         if self.cigan.config.context:
             raise PlanError("planner graph-frames shows recorded frames, whose obstacles differ "
                             "from this scene's (a C3IGAN's data); use planner graph")
+        if self.config.select.startswith("index:") and self.config.select != "index:0":
+            raise PlanError(f"select {self.config.select}: planner graph-frames makes one "
+                            "candidate (index:0)")
         t_search = time.perf_counter()
         last = len(nodes) + 1  # path points: start, the nodes, goal
         images = np.stack([start if i == 0 else goal if i == last
@@ -341,16 +342,9 @@ class Planner:
         z = torch.zeros(1, self.cigan.config.z_dim, device=self.device)
         t_dec = time.perf_counter()
         candidates = self._score(path[None], frames, z, start)
-        t_score = time.perf_counter()
-        chosen = 0
-        if self.config.select.startswith("index:") and self.config.select != "index:0":
-            raise PlanError(f"select {self.config.select}: planner graph-frames makes one "
-                            "candidate (index:0)")
-        return PlanResult(candidates=candidates, chosen=chosen, start=s_enc, goal=g_enc,
+        return PlanResult(candidates=candidates, chosen=0, start=s_enc, goal=g_enc,
                           planner="graph-frames", search=stats,
-                          timings={"encode": t_enc - t0, "search": t_search - t_enc,
-                                   "decode": t_dec - t_search, "score": t_score - t_dec,
-                                   "total": t_score - t0})
+                          timings=_timings(t0, t_enc, t_search, t_dec, time.perf_counter()))
 
     def _score(self, paths: torch.Tensor, frames: torch.Tensor, z: torch.Tensor,
                start: np.ndarray) -> list[Candidate]:
@@ -380,6 +374,13 @@ class Planner:
                 scores={"score": float(per[i].mean()), "classifier": float(c[i].mean()),
                         "objects": float(f[i].mean()), "latent_length": length}))
         return out
+
+
+def _timings(t0: float, t_enc: float, t_search: float, t_dec: float, t_score: float
+             ) -> dict[str, float]:
+    """Seconds per planning stage from the stages' end times."""
+    return {"encode": t_enc - t0, "search": t_search - t_enc, "decode": t_dec - t_search,
+            "score": t_score - t_dec, "total": t_score - t0}
 
 
 def even_waypoints(points: np.ndarray, k: int) -> np.ndarray:

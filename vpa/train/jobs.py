@@ -184,6 +184,13 @@ class CiganJob(Job):
         out.update({f"g_{k}": float(v.detach()) for k, v in g.items()})
         return out
 
+    def recalibrate(self, epoch: int, gen: torch.Generator) -> int:
+        """Re-estimate the model's BatchNorm statistics on the first
+        :data:`RECALIBRATION_BATCHES` training batches of ``epoch``; returns the pairs."""
+        assert isinstance(self.model, cigan_mod.CIGAN)
+        batches = itertools.islice(self.batches("train", epoch), RECALIBRATION_BATCHES)
+        return cigan_mod.recalibrate_batchnorm(self.model, batches, generator=gen)
+
     @torch.no_grad()
     def evaluate(self, epoch: int, gen: torch.Generator) -> dict[str, float]:
         """Q(s|o) round trip: |s − Q(G(s))| on prior samples, and Q on real held-out pairs."""
@@ -191,8 +198,7 @@ class CiganJob(Job):
         assert isinstance(m, cigan_mod.CIGAN)
         # Eval mode (planning, the figures below, the checkpoint saved next) needs running
         # statistics taken where planning decodes: see cigan.recalibrate_batchnorm.
-        recal = itertools.islice(self.batches("train", epoch), RECALIBRATION_BATCHES)
-        cigan_mod.recalibrate_batchnorm(m, recal, generator=gen)
+        self.recalibrate(epoch, gen)
         errs, real_steps = [], []
         for batch in self.batches("val", epoch):
             n = batch[OBS].shape[0]
@@ -231,28 +237,42 @@ class CiganJob(Job):
         return grid([to_uint8(o), to_uint8(o2)])
 
 
-def _load_generator(cfg: TrainConfig, data: TrainData, device: torch.device
-                    ) -> tuple[cigan_mod.CIGAN | None, str]:
-    """The CIGAN of ``--cigan`` (eval mode) and its checkpoint's sha256, or (None, '')."""
-    if not cfg.cigan_model:
-        return None, ""
-    from vpa.train.checkpoint import checkpoint_path, load_model
+class _WithCigan(Job):
+    """A job that may read a trained CIGAN run (``--cigan``): the classifier's generated
+    negatives, the inverse model's imagined targets."""
 
-    g = load_model(cfg.cigan_model, map_location=device)
-    if not isinstance(g, cigan_mod.CIGAN):
-        raise TrainError(f"{cfg.cigan_model}: not a CIGAN run (--cigan wants the run "
-                         "directory of `vpa train cigan ...`)")
-    if g.config.channels != data.channels:
-        raise TrainError(f"{cfg.cigan_model}: a CIGAN of {g.config.channels}-channel "
-                         f"images; {cfg.dataset} has {data.channels} channels")
-    if g.config.context and not data.has_context:
-        raise TrainError(f"{cfg.cigan_model}: a C3IGAN needs context images and "
-                         f"{cfg.dataset} has none")
-    return g.eval(), file_sha256(checkpoint_path(cfg.cigan_model))
+    def __init__(self, cfg: TrainConfig, data: TrainData, device: torch.device) -> None:
+        super().__init__(cfg, data, device)
+        self.generator_model: cigan_mod.CIGAN | None = None
+        self.generator_sha256 = ""
+        if not cfg.cigan_model:
+            return
+        from vpa.train.checkpoint import checkpoint_path, load_model
 
+        g = load_model(cfg.cigan_model, map_location=device)
+        if not isinstance(g, cigan_mod.CIGAN):
+            raise TrainError(f"{cfg.cigan_model}: not a CIGAN run (--cigan wants the run "
+                             "directory of `vpa train cigan ...`)")
+        if g.config.channels != data.channels:
+            raise TrainError(f"{cfg.cigan_model}: a CIGAN of {g.config.channels}-channel "
+                             f"images; {cfg.dataset} has {data.channels} channels")
+        if g.config.context and not data.has_context:
+            raise TrainError(f"{cfg.cigan_model}: a C3IGAN needs context images and "
+                             f"{cfg.dataset} has none")
+        self.generator_model = g.eval()
+        self.generator_sha256 = file_sha256(checkpoint_path(cfg.cigan_model))
 
-def _generator_provenance(cfg: TrainConfig, sha256: str) -> dict[str, Any]:
-    return {"cigan_model": cfg.cigan_model, "cigan_checkpoint_sha256": sha256} if sha256 else {}
+    @property
+    def needs_context(self) -> bool:
+        """A C3IGAN draws onto the batch's context images."""
+        return self.generator_model is not None and bool(self.generator_model.config.context)
+
+    def provenance(self) -> dict[str, Any]:
+        """The CIGAN checkpoint read (path and sha256), if any."""
+        if self.generator_model is None:
+            return {}
+        return {"cigan_model": self.cfg.cigan_model,
+                "cigan_checkpoint_sha256": self.generator_sha256}
 
 
 # --- inverse model ---------------------------------------------------------------------------
@@ -260,7 +280,7 @@ GENERATED_TARGET_SHARE = 0.5
 """With ``--cigan``: the share of each inverse-model batch whose target is imagined."""
 
 
-class InverseJob(Job):
+class InverseJob(_WithCigan):
     """M(o, o′) → u on labelled transitions only.
 
     With ``--cigan`` (ours, not in the paper), in :data:`GENERATED_TARGET_SHARE` of each
@@ -271,19 +291,6 @@ class InverseJob(Job):
 
     name = "inverse"
     samples_kind = "labelled"
-
-    def __init__(self, cfg: TrainConfig, data: TrainData, device: torch.device) -> None:
-        super().__init__(cfg, data, device)
-        self.generator_model, self.generator_sha256 = _load_generator(cfg, data, device)
-
-    @property
-    def needs_context(self) -> bool:
-        """A C3IGAN draws the imagined targets onto the batch's context images."""
-        return self.generator_model is not None and bool(self.generator_model.config.context)
-
-    def provenance(self) -> dict[str, Any]:
-        """The CIGAN checkpoint of the imagined targets (path and sha256), if any."""
-        return _generator_provenance(self.cfg, self.generator_sha256)
 
     def _with_imagined_targets(self, batch: dict[str, Tensor], gen: torch.Generator
                                ) -> dict[str, Tensor]:
@@ -348,23 +355,10 @@ class InverseJob(Job):
 
 
 # --- transition classifier -------------------------------------------------------------------
-class ClassifierJob(Job):
+class ClassifierJob(_WithCigan):
     """c(o, o′): real one-step pairs (perturbed) vs random and generated pairs."""
 
     name = "classifier"
-
-    def __init__(self, cfg: TrainConfig, data: TrainData, device: torch.device) -> None:
-        super().__init__(cfg, data, device)
-        self.generator_model, self.generator_sha256 = _load_generator(cfg, data, device)
-
-    @property
-    def needs_context(self) -> bool:
-        """A C3IGAN's negatives are drawn onto the batch's context images."""
-        return self.generator_model is not None and bool(self.generator_model.config.context)
-
-    def provenance(self) -> dict[str, Any]:
-        """The CIGAN checkpoint of the generated negatives (path and sha256), if any."""
-        return _generator_provenance(self.cfg, self.generator_sha256)
 
     def _generate(self, batch: dict[str, Tensor], gen: torch.Generator) -> tuple[Tensor, Tensor]:
         g = self.generator_model
