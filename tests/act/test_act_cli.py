@@ -31,6 +31,11 @@ def test_act_on_seeded_tasks_and_a_task_file(kit: Kit, tmp_path: Path,
                  "--samples", "2", "--set", "encode.steps=1", "--out", str(out)]) == 0
     assert "block-wall-seed7: " in capsys.readouterr().out
     assert len(list_episodes(out)) == 3
+    assert main(["act", "--domain", "block-wall", "--seed", "3", "--inverse", str(kit.inverse),
+                 "--goal-inverse", str(kit.inverse), "--method", "inverse-only",
+                 "--max-steps", "2", "--out", str(out / "goal")]) == 0
+    (ep,) = list_episodes(out / "goal")
+    assert set(EpisodeReader(ep).facts.extra["models"]) == {"inverse", "goal_inverse"}
     assert main(["act", "--domain", "two-block", "--task", str(task_file), "--model",
                  f",{kit.inverse}", "--out", str(out)]) == 2
     assert "not two-block tasks" in capsys.readouterr().err

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from plan_kit import Kit
 
 from vpa.act import ActConfig, ExecutionLog, Models, run_task, sample_task
@@ -123,6 +125,52 @@ def test_final_approach_spends_the_steps_left_on_the_goal_image(models: Models,
     plain = run_task(task, models, ActConfig(**{**cfg.to_dict(), "final_approach": False}),
                      tmp_path / "plain")
     assert plain.steps == 6 and plain.reason == "goal"  # the paper's loop stops at the plan's end
+
+
+def _perturbed(model: torch.nn.Module, seed: int) -> torch.nn.Module:
+    """A copy of ``model`` with other weights (a second, different inverse model)."""
+    other = copy.deepcopy(model)
+    gen = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for p in other.parameters():
+            p.add_(torch.randn(p.shape, generator=gen) * 0.5)
+    return other.eval()
+
+
+def _actions(path: Path) -> np.ndarray:
+    return EpisodeReader(path).actions()[1]
+
+
+def test_goal_inverse_acts_toward_the_goal_and_inverse_tracks_the_plan(
+        models: Models, kit: Kit, tmp_path: Path) -> None:
+    task = sample_task("block-wall", 11)
+    goal = _perturbed(models.inverse, 5)
+    both = Models(cigan=models.cigan, inverse=models.inverse, classifier=models.classifier,
+                  goal_inverse=goal)
+    only_goal = Models(cigan=None, inverse=goal)
+    assert both.goal_tracker is goal and models.goal_tracker is models.inverse
+    # inverse-only acts with the goal tracker alone
+    inv_only = ActConfig(method="inverse-only", max_steps=5, stop_at_success=False)
+    a = _actions(run_task(task, both, inv_only, tmp_path / "a").path)
+    b = _actions(run_task(task, only_goal, inv_only, tmp_path / "b").path)
+    plain = _actions(run_task(task, models, inv_only, tmp_path / "plain").path)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, plain)
+    # VPA: the plan's 6 steps with `inverse`, the final approach's 4 with the goal tracker
+    cfg = ActConfig(waypoints=3, steps_per_waypoint=2, max_steps=10, n_plan_samples=2,
+                    plan_options=FAST, stop_at_success=False, final_approach=True)
+    two = _actions(run_task(task, both, cfg, tmp_path / "two").path)
+    one = _actions(run_task(task, models, cfg, tmp_path / "one").path)
+    assert two.shape == one.shape == (10, 2)
+    np.testing.assert_array_equal(two[:6], one[:6])
+    assert not np.array_equal(two[6:], one[6:])
+    # loaded from a run directory, the role is in the provenance the episode keeps
+    loaded = Models.load(str(kit.cigan), str(kit.inverse), goal_inverse=str(kit.inverse))
+    r = run_task(task, loaded, inv_only, tmp_path / "loaded")
+    assert EpisodeReader(r.path).facts.extra["models"]["goal_inverse"]["index_hash"]
+    np.testing.assert_array_equal(_actions(r.path), plain)
+    with pytest.raises(ModelError, match="goal_inverse run must hold a InverseModel"):
+        Models.load(None, str(kit.inverse), goal_inverse=str(kit.cigan))
 
 
 def test_inverse_only_stops_at_the_budget_or_success(models: Models, tmp_path: Path) -> None:

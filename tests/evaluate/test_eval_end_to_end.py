@@ -94,6 +94,11 @@ def test_vpa_eval_command(kits, tmp_path: Path, capsys: pytest.CaptureFixture[st
     assert data["report"]["tables"][0]["rows"][0]["steps_mean"] <= 2
     assert main(argv) == 0
     assert json.loads(capsys.readouterr().out)["ran"] == 0
+    goal = tmp_path / "goal"
+    assert main([*argv[:argv.index("--out")], "--goal-inverse", str(kit.inverse), "--out",
+                 str(goal), *argv[argv.index("--out") + 2:]]) == 0
+    capsys.readouterr()
+    assert json.loads((goal / "eval.json").read_text())["goal_inverse"] == str(kit.inverse)
     assert main(["eval", "block-wall", "--methods", "vpa", "--out", str(out)]) == 2
     assert "need --cigan RUN, --inverse RUN" in capsys.readouterr().err
 
@@ -129,3 +134,18 @@ def test_a_rerun_may_add_a_model_run_but_not_change_one(tmp_path: Path) -> None:
     with pytest.raises(SpecError, match="inverse"):
         _check_resume(tmp_path, EvalConfig("block-wall", ("vpa",), str(tmp_path), cigan="c",
                                            inverse="other"))
+
+
+def test_a_folder_written_before_goal_inverse_resumes_and_refuses_adding_one(
+        tmp_path: Path) -> None:
+    from vpa.evaluate.run import _check_resume
+
+    saved = EvalConfig("block-wall", ("inverse-only",), str(tmp_path), inverse="inv").to_dict()
+    del saved["goal_inverse"]  # written before the field existed
+    (tmp_path / "eval.json").write_text(json.dumps(saved))
+    _check_resume(tmp_path, EvalConfig("block-wall", ("inverse-only",), str(tmp_path),
+                                       inverse="inv"))
+    # a goal tracker changes how inverse-only ran: not addable to a folder that has runs
+    with pytest.raises(SpecError, match="goal_inverse"):
+        _check_resume(tmp_path, EvalConfig("block-wall", ("inverse-only",), str(tmp_path),
+                                           inverse="inv", goal_inverse="plain"))

@@ -12,7 +12,8 @@ the first plan cannot be made (a failed replan is logged and the current plan ke
 goal image, as inverse-only does, and the run ends at success or the budget.
 
 Inverse-only (Nair et al.): u = M(o_t, o_goal) every step until success (if it stops there)
-or ``max_steps``.
+or ``max_steps``. Acting toward the real goal image (inverse-only, the final approach) uses
+``models.goal_tracker``: the second inverse model when one is loaded (``--goal-inverse``).
 
 Every run writes one ``execution`` episode into ``out_dir`` (:class:`ExecutionLog`), from which
 every result can be recomputed: facts.domain and facts.env_params (the scene, ``env.params()``)
@@ -234,9 +235,12 @@ def run_task(task: Task, models: Models, cfg: ActConfig, out_dir: str | Path, *,
     env = make_task_env(task)
     try:
         controller = InverseController(models.inverse, env.action_names)
-        if controller.channels != env.image_shape[2]:
-            raise ModelError(f"the models read {controller.channels}-channel images, "
-                             f"{task.domain} renders {env.image_shape[2]}; use its models")
+        goal_controller = (controller if models.goal_tracker is models.inverse
+                           else InverseController(models.goal_tracker, env.action_names))
+        for c in (controller, goal_controller):
+            if c.channels != env.image_shape[2]:
+                raise ModelError(f"the models read {c.channels}-channel images, "
+                                 f"{task.domain} renders {env.image_shape[2]}; use its models")
         goal_state = env.check_state(task.goal_state)
         env.set_state(goal_state)
         goal_image = env.observe()
@@ -255,10 +259,10 @@ def run_task(task: Task, models: Models, cfg: ActConfig, out_dir: str | Path, *,
             if run.stop:
                 reason = "success"
             elif vpa:
-                reason = _track_plans(run, models, cfg, controller, goal_image, context,
-                                      task.domain, plan)
+                reason = _track_plans(run, models, cfg, controller, goal_controller,
+                                      goal_image, context, task.domain, plan)
             else:
-                reason = _track_goal(run, controller, goal_image)
+                reason = _track_goal(run, goal_controller, goal_image)
             path = log.done(run.step, success=run.success, final_distance=run.distance,
                             steps=run.step, reason=reason)
             plans = log.plans
@@ -277,8 +281,8 @@ def _track_goal(run: _Run, controller: InverseController, goal_image: np.ndarray
 
 
 def _track_plans(run: _Run, models: Models, cfg: ActConfig, controller: InverseController,
-                 goal_image: np.ndarray, context: np.ndarray | None, domain: str,
-                 given: PlanResult | None) -> str:
+                 goal_controller: InverseController, goal_image: np.ndarray,
+                 context: np.ndarray | None, domain: str, given: PlanResult | None) -> str:
     """VPA: plan, track waypoint by waypoint, advance or replan; returns the stop reason."""
     planner = None
     if models.cigan is not None:
@@ -327,5 +331,5 @@ def _track_plans(run: _Run, models: Models, cfg: ActConfig, controller: InverseC
                 targets = list(fresh.plan.images[1:])
     if cfg.final_approach:
         run.log.event(run.step, "final_approach", {"steps_left": cfg.max_steps - run.step})
-        return _track_goal(run, controller, goal_image)
+        return _track_goal(run, goal_controller, goal_image)
     return "goal"

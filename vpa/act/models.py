@@ -21,7 +21,7 @@ from vpa.models.classifier import TransitionClassifier
 from vpa.models.inverse import InverseModel
 from vpa.plan.graph import GraphConfig, LatentGraph, graph_for_run
 
-ROLES = ("cigan", "inverse", "classifier")
+ROLES = ("cigan", "inverse", "classifier", "goal_inverse")
 _PROVENANCE = "provenance.json"
 
 
@@ -60,8 +60,12 @@ class Models:
 
     Attributes:
         cigan: the generative model, or None (inverse-only runs, executing a reviewed plan).
-        inverse: the inverse dynamics model.
+        inverse: the inverse dynamics model; it tracks the plan's (imagined) waypoints.
         classifier: the transition classifier, or None (then plan scores use c = 0).
+        goal_inverse: a second inverse model that acts toward the *real* goal image (the
+            inverse-only baseline and VPA's final approach), or None: ``inverse`` does. Ours,
+            not in the paper: an inverse model trained on imagined targets (``vpa train
+            inverse --cigan``) tracks imagined waypoints better and real images worse.
         provenance: per role present, :func:`run_provenance` of its run directory.
         device: where the models live.
     """
@@ -71,11 +75,12 @@ class Models:
     classifier: TransitionClassifier | None = None
     provenance: dict[str, dict[str, Any]] = field(default_factory=dict)
     device: str = "cpu"
+    goal_inverse: InverseModel | None = None
     _graphs: dict[tuple[Any, ...], LatentGraph] = field(default_factory=dict, repr=False)
 
     @classmethod
     def load(cls, cigan: str | None, inverse: str, classifier: str | None = None,
-             device: str = "cpu") -> Models:
+             device: str = "cpu", goal_inverse: str | None = None) -> Models:
         """Load the models from run directories (their last checkpoints).
 
         Args:
@@ -83,6 +88,7 @@ class Models:
             inverse: inverse-model run directory.
             classifier: classifier run directory, or None.
             device: ``cpu`` or ``cuda``.
+            goal_inverse: inverse-model run that acts toward the real goal image, or None.
 
         Raises:
             ModelError: a run is missing, holds another model, or the models disagree on
@@ -93,9 +99,13 @@ class Models:
         g = _load(cigan, "cigan", CIGAN, device) if cigan else None
         inv = _load(inverse, "inverse", InverseModel, device)
         clf = _load(classifier, "classifier", TransitionClassifier, device) if classifier else None
+        goal = (_load(goal_inverse, "goal_inverse", InverseModel, device) if goal_inverse
+                else None)
         prov = {role: run_provenance(run) for role, run in
-                (("cigan", cigan), ("inverse", inverse), ("classifier", classifier)) if run}
-        models = cls(cigan=g, inverse=inv, classifier=clf, provenance=prov, device=device)
+                (("cigan", cigan), ("inverse", inverse), ("classifier", classifier),
+                 ("goal_inverse", goal_inverse)) if run}
+        models = cls(cigan=g, inverse=inv, classifier=clf, provenance=prov, device=device,
+                     goal_inverse=goal)
         models.check()
         return models
 
@@ -107,6 +117,8 @@ class Models:
     def check(self) -> None:
         """Raise ModelError when the models disagree on image channels."""
         chans = {"inverse": self.inverse.config.channels}
+        if self.goal_inverse is not None:
+            chans["goal_inverse"] = self.goal_inverse.config.channels
         if self.cigan is not None:
             chans["cigan"] = self.cigan.config.channels
         if self.classifier is not None:
@@ -114,6 +126,12 @@ class Models:
         if len(set(chans.values())) > 1:
             raise ModelError(f"the models read different image channels {chans}; use models "
                              "trained on one domain")
+
+    @property
+    def goal_tracker(self) -> InverseModel:
+        """The inverse model that acts toward the real goal image (``goal_inverse`` or
+        ``inverse``)."""
+        return self.goal_inverse if self.goal_inverse is not None else self.inverse
 
     def latent_graph(self, config: GraphConfig) -> LatentGraph:
         """The graph planner's encoded frames, built on first use and kept (one per config).

@@ -28,6 +28,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     src.add_argument("--plan", type=Path, help="a plan file (vpa plan --out) to execute")
     add_model_arguments(p)
     p.add_argument("--method", default="vpa", help="vpa | inverse-only")
+    p.add_argument("--goal-inverse", metavar="RUN",
+                   help="a second inverse-model run that acts toward the real goal image "
+                        "(inverse-only, --final-approach); --inverse then tracks the plan's "
+                        "waypoints (e.g. one trained with `vpa train inverse --cigan`)")
     p.add_argument("--out", required=True, type=Path, help="folder of the execution episodes")
     p.add_argument("--env-param", action="append", default=[], metavar="KEY=VALUE",
                    help="make_env parameter for --seed tasks, e.g. --env-param wall=random")
@@ -116,7 +120,8 @@ def run(args: argparse.Namespace) -> int:
                     seed=args.plan_seed, waypoints=args.waypoints,
                     plan_options=parse_sets(args.set))
     tasks, plan_file = _tasks(args)
-    models = Models.load(cigan, inverse, classifier, device=args.device)
+    models = Models.load(cigan, inverse, classifier, device=args.device,
+                         goal_inverse=args.goal_inverse)
     results = []
     for task in tasks:
         extra = {"plan_file": str(plan_file.path)} if plan_file is not None else None

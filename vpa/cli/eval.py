@@ -53,6 +53,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cigan", help="CIGAN run (vpa)")
     p.add_argument("--inverse", help="inverse-model run (vpa, inverse-only)")
     p.add_argument("--classifier", help="classifier run (plan autoselection, A* pruning)")
+    p.add_argument("--goal-inverse", metavar="RUN",
+                   help="a second inverse-model run that acts toward the real goal image "
+                        "(inverse-only and the +final approach); --inverse then tracks the "
+                        "plans' waypoints")
     p.add_argument("--vae", help="VAE run (batch-rl image variants)")
     p.add_argument("--dataset", help="labelled dataset (batch-rl); with --check-suite: the "
                                      "recording the tasks must be unseen by")
@@ -132,7 +136,8 @@ def run(args: argparse.Namespace) -> int:
                                                  args.classifier)
     cfg = EvalConfig(suite=args.suite, methods=tuple(args.methods), out=args.out,
                      cigan=cigan or "", inverse=inverse or "", classifier=classifier or "",
-                     vae=args.vae or "", dataset=args.dataset or "", tasks=args.tasks,
+                     goal_inverse=args.goal_inverse or "", vae=args.vae or "",
+                     dataset=args.dataset or "", tasks=args.tasks,
                      hand_candidates=args.hand_candidates, act=_pairs(args.set, "--set"),
                      rl_preset=args.rl_preset, rl=_pairs(args.rl_set, "--rl-set"),
                      seed=0 if args.seed is None else args.seed, device=args.device,

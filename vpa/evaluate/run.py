@@ -78,6 +78,9 @@ class EvalConfig:
         out: the run folder.
         cigan / inverse / classifier: run directories of the models (``vpa train``);
             ``vpa`` needs the CIGAN and the inverse model, ``inverse-only`` the inverse model.
+        goal_inverse: a second inverse-model run that acts toward the real goal image
+            (``inverse-only`` and the final approach of ``vpa+final``); ``inverse`` then
+            tracks the plans' waypoints ("" : ``inverse`` does both).
         vae: the VAE run of the image batch-RL variants.
         dataset: the labelled dataset batch RL learns from.
         tasks: the first N tasks of the suite (0: all).
@@ -99,6 +102,7 @@ class EvalConfig:
     cigan: str = ""
     inverse: str = ""
     classifier: str = ""
+    goal_inverse: str = ""
     vae: str = ""
     dataset: str = ""
     tasks: int = 0
@@ -209,6 +213,9 @@ def _check_resume(out: Path, cfg: EvalConfig) -> None:
         return
     saved = json.loads(saved_path.read_text())
     mine = cfg.to_dict()
+    for f in dataclasses.fields(EvalConfig):  # a field added since then has its default
+        if f.default is not dataclasses.MISSING:
+            saved.setdefault(f.name, f.default)
     differ = sorted(k for k in mine if k not in _RESUMABLE and saved.get(k) != mine[k]
                     and not (k in _ADDABLE and not saved.get(k)))
     if differ:
@@ -278,7 +285,8 @@ class _Runner:
 
         if self._models is None:
             self._models = Models.load(self.cfg.cigan or None, self.cfg.inverse,
-                                       self.cfg.classifier or None, device=self.cfg.device)
+                                       self.cfg.classifier or None, device=self.cfg.device,
+                                       goal_inverse=self.cfg.goal_inverse or None)
             other = {role: p["domain"] for role, p in self._models.provenance.items()
                      if p.get("domain") and p["domain"] != self.domain}
             if other:
