@@ -260,3 +260,40 @@ def test_graph_planner_builds_its_graph_once_from_the_cigans_dataset(
     bare = Models(cigan=models.cigan, inverse=models.inverse)  # no provenance: no dataset
     with pytest.raises(PlanError, match="records no dataset"):
         run_task(sample_task("block-wall", 13), bare, cfg, tmp_path / "c")
+
+
+def test_reconstructed_observation_is_what_the_tracker_sees(models: Models,
+                                                            tmp_path: Path) -> None:
+    from vpa.act.task import make_task_env
+    from vpa.plan.decode import reconstruct
+    from vpa.plan.planner import Planner
+
+    task = sample_task("block-wall", 11)
+    cfg = ActConfig(waypoints=3, steps_per_waypoint=1, max_steps=3, n_plan_samples=2,
+                    plan_options=FAST, stop_at_success=False, reconstruct_observation=True)
+    r = run_task(task, models, cfg, tmp_path / "rec")
+    ep = EpisodeReader(r.path)
+    _, obs = ep.frames()
+    _, plan = ep.frames(TOPIC_PLAN_IMAGE)
+    env = make_task_env(task)
+    try:
+        env.set_state(task.goal_state)
+        goal_image = env.observe()
+        env.set_state(task.start_state)
+        ctx = env.context()
+    finally:
+        env.close()
+    # the same plan again, for its z
+    result = Planner(models.cigan, cfg.plan_config, classifier=models.classifier,
+                     domain="block-wall").plan(obs[0], goal_image, context=ctx, seed=cfg.seed)
+    np.testing.assert_array_equal(result.plan.images, plan)
+    ctl = InverseController(models.inverse, ("dx_m", "dy_m"))
+    seen = reconstruct(models.cigan, obs[0], result.plan.noise, ctx)
+    assert seen.shape == obs[0].shape and not np.array_equal(seen, obs[0])
+    # the first action answers (G's image of o_0, waypoint 1); without the option, (o_0, ...)
+    first = _actions(r.path)[0]
+    np.testing.assert_allclose(first, ctl.act(seen, plan[1]), rtol=1e-6, atol=1e-7)
+    plain_cfg = ActConfig(**{**cfg.to_dict(), "reconstruct_observation": False})
+    plain = _actions(run_task(task, models, plain_cfg, tmp_path / "plain").path)[0]
+    np.testing.assert_allclose(plain, ctl.act(obs[0], plan[1]), rtol=1e-6, atol=1e-7)
+    assert not np.allclose(first, plain)

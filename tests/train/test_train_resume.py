@@ -107,6 +107,10 @@ def test_resume_refuses_other_config_or_data(block_wall: Path, tmp_path: Path) -
     train(debug_config("vae", data, run, epochs=1), progress=False)
     with pytest.raises(TrainError, match=r"different config \(lr differ\)"):
         train(debug_config("vae", data, run, epochs=2, lr=1e-3), progress=False)
+    # a run begun before a config field existed (cigan_images) resumes with its default
+    saved = json.loads((run / "config.json").read_text())
+    del saved["cigan_images"]
+    (run / "config.json").write_text(json.dumps(saved))
     again = train(debug_config("vae", data, run, epochs=2, threads=2), progress=False)
     assert again.resumed_from_epoch == 1  # threads may change on resume
     record_into(data, "block-wall-human", episodes=1, steps=4, wall="fixed")

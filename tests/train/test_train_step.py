@@ -15,6 +15,7 @@ import pytest
 import torch
 from train_kit import debug_config
 
+from vpa.errors import SpecError
 from vpa.train.checkpoint import save
 from vpa.train.data import load_train_data
 from vpa.train.jobs import Job, make_job
@@ -128,6 +129,41 @@ def test_inverse_with_imagined_targets(block_wall: Path, tmp_path: Path) -> None
     logged = run_steps(job, batch)
     assert logged[-1]["loss"] < logged[0]["loss"]
     assert job.provenance()["cigan_model"] == str(tmp_path / "g")
+
+
+def test_inverse_with_both_images_imagined(block_wall: Path, tmp_path: Path) -> None:
+    from vpa.models.cigan import CIGAN
+    from vpa.train.checkpoint import load_model
+
+    torch.manual_seed(0)
+    data = load_train_data(block_wall)
+    saved_cigan(block_wall, tmp_path / "g", data)
+    target: Any = make_job(debug_config("inverse", block_wall, tmp_path / "t",
+                                        cigan_model=str(tmp_path / "g")), data,
+                           torch.device("cpu"))
+    job: Any = make_job(debug_config("inverse", block_wall, tmp_path / "i",
+                                     cigan_model=str(tmp_path / "g"), cigan_images="both"),
+                        data, torch.device("cpu"))
+    batch = next(job.batches("train", 0))
+    mixed = job._with_imagined_targets(batch, torch.Generator().manual_seed(0))
+    obs_same = (mixed["obs"] == batch["obs"]).flatten(1).all(1)
+    tgt_same = (mixed["next_obs"] == batch["next_obs"]).flatten(1).all(1)
+    assert torch.equal(obs_same, tgt_same) and 0 < int((~obs_same).sum()) < len(obs_same)
+    # the same rows and the same targets as "target" mode (one z per row, drawn alike) ...
+    only = target._with_imagined_targets(batch, torch.Generator().manual_seed(0))
+    assert torch.equal(only["next_obs"], mixed["next_obs"])
+    # ... and the observation is G's first image of (Q(o), Q(o)) with that row's z
+    g = load_model(str(tmp_path / "g"))
+    assert isinstance(g, CIGAN)
+    z = torch.randn(len(obs_same), g.config.z_dim, generator=torch.Generator().manual_seed(0))
+    s = g.eval().encode_q(batch["obs"])
+    want, _ = g.generate(s, s, z)
+    row = int((~obs_same).nonzero()[0])
+    torch.testing.assert_close(mixed["obs"][row], want[row], atol=1e-5, rtol=1e-5)
+    logged = run_steps(job, batch)
+    assert logged[-1]["loss"] < logged[0]["loss"]
+    with pytest.raises(SpecError, match="cigan_images 'obs'"):
+        debug_config("inverse", block_wall, tmp_path / "x", cigan_images="obs")
 
 
 def test_classifier_random_negatives_are_perturbed_like_positives(block_wall: Path,

@@ -28,7 +28,7 @@ import dataclasses
 import hashlib
 import json
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -41,6 +41,7 @@ from vpa.act.record import ExecutionLog
 from vpa.act.task import Task, make_task_env
 from vpa.config import known_fields
 from vpa.errors import ModelError, PlanError, SpecError
+from vpa.plan.decode import reconstruct
 from vpa.plan.planner import (
     GRAPH_PLANNERS,
     PLANNERS,
@@ -77,6 +78,10 @@ class ActConfig:
             how close the method gets (the paper's L2 column).
         final_approach: VPA only: once the plan is tracked, spend the steps left acting
             toward the real goal image (False: stop at the plan's end, as the paper).
+        reconstruct_observation: VPA only (ours): track an imagined plan's waypoints from the
+            CIGAN's image of the observation, G(z, Q(o), Q(o)) with the plan's z, so that both
+            images the inverse model compares are G's (a plan of recorded frames,
+            ``graph-frames``, is tracked from the real observation).
     """
 
     method: str = "vpa"
@@ -91,6 +96,7 @@ class ActConfig:
     plan_options: dict[str, Any] = field(default_factory=dict)
     stop_at_success: bool = True
     final_approach: bool = False
+    reconstruct_observation: bool = False
 
     def __post_init__(self) -> None:
         problems = []
@@ -102,7 +108,7 @@ class ActConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 problems.append(f"{name} must be an int >= 1, got {value!r}")
-        for name in ("replan", "stop_at_success", "final_approach"):
+        for name in ("replan", "stop_at_success", "final_approach", "reconstruct_observation"):
             if not isinstance(getattr(self, name), bool):
                 problems.append(f"{name} must be true or false, got {getattr(self, name)!r}")
         sel = check_select(self.select)
@@ -317,18 +323,29 @@ def _track_plans(run: _Run, models: Models, cfg: ActConfig, controller: InverseC
     if current is None:
         return "no_plan"
     targets = list(current.plan.images[1:])  # waypoint 0 is the current observation
+    cigan = models.cigan
+
+    def view(plan: PlanResult) -> Callable[[np.ndarray], np.ndarray]:
+        """How the tracker sees the observation while following ``plan``."""
+        if not cfg.reconstruct_observation or cigan is None or plan.planner == "graph-frames":
+            return lambda obs: obs
+        noise = plan.plan.noise
+        return lambda obs: reconstruct(cigan, obs, noise, context)
+
+    seen = view(current)
     while targets:
         target = targets.pop(0)
         for _ in range(cfg.steps_per_waypoint):
             if run.out_of_steps:
                 return "budget"
-            run.take(controller.act(run.obs, target))
+            run.take(controller.act(seen(run.obs), target))
             if run.stop:
                 return "success"
         if cfg.replan and targets:
             fresh = make_plan(len(targets))
             if fresh is not None:
                 targets = list(fresh.plan.images[1:])
+                seen = view(fresh)
     if cfg.final_approach:
         run.log.event(run.step, "final_approach", {"steps_left": cfg.max_steps - run.step})
         return _track_goal(run, goal_controller, goal_image)

@@ -32,6 +32,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cigan", dest="cigan_model",
                    help="classifier: CIGAN run for negatives; inverse: CIGAN run whose images "
                         "of the targets replace half of them (ours)")
+    p.add_argument("--cigan-images", choices=("target", "both"),
+                   help="inverse with --cigan: the CIGAN draws the target (default) or both "
+                        "images (track with `--set reconstruct_observation=true`)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="model config field, e.g. --set z_dim=0 --set context=true")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -52,6 +55,7 @@ def run(args: argparse.Namespace) -> int:
                   batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                   max_steps_per_epoch=args.max_steps_per_epoch, device=args.device,
                   threads=args.threads, cigan_model=args.cigan_model,
+                  cigan_images=args.cigan_images,
                   model_overrides=overrides or None)
     result = train(cfg, progress=not args.json)
     if args.json:

@@ -11,11 +11,13 @@ Shape legend: N paths, K transitions per path, S latent size, Z noise size, C ch
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from torch import Tensor
 
 from vpa.errors import PlanError
 from vpa.models.cigan import CIGAN
+from vpa.plan.images import to_tensor, to_uint8
 
 
 def generate_pairs(model: CIGAN, s: Tensor, s2: Tensor, z: Tensor, context: Tensor | None,
@@ -82,3 +84,29 @@ def decode_paths(model: CIGAN, latents: Tensor, z: Tensor, context: Tensor | Non
     o = o.view(n, k, c, h, w)
     last = o2.view(n, k, c, h, w)[:, -1:]  # (N, 1, C, H, W): second image of the last pair
     return torch.cat([o, last], dim=1)  # (N, K+1, C, H, W)
+
+
+def reconstruct(model: CIGAN, image: np.ndarray, noise: np.ndarray,
+                context: np.ndarray | None = None) -> np.ndarray:
+    """The CIGAN's image of an observation: the first image of G(z, Q(o), Q(o)).
+
+    Used to track an imagined plan with both of the inverse model's images drawn by G (the
+    observation as G would draw it, beside G's waypoint), decoded with the plan's noise.
+
+    Args:
+        model: the CIGAN (eval mode).
+        image: (H, W, C) uint8 observation.
+        noise: (Z,) the plan's z.
+        context: (H, W, C) uint8 obstacles image for a C3IGAN, else None.
+
+    Returns:
+        (H, W, C) uint8.
+    """
+    device = next(model.parameters()).device
+    o = to_tensor(image, device)
+    ctx = to_tensor(context, device) if context is not None and model.config.context else None
+    z = torch.as_tensor(np.asarray(noise, dtype=np.float32), device=device).view(1, -1)
+    with torch.no_grad():
+        s = model.encode_q(o)
+        first, _ = model.generate(s, s, z, ctx)
+    return to_uint8(first)[0]

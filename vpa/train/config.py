@@ -39,6 +39,9 @@ class TrainConfig:
             action range and context are filled in from the dataset unless given here.
         cigan_model: for the classifier: a CIGAN run whose generated pairs serve as negatives;
             for the inverse model: one whose images of the targets replace half of them.
+        cigan_images: inverse model with ``cigan_model``: ``target`` (only o′ becomes the
+            CIGAN's image) or ``both`` (o and o′ both do, with one z per row: the pair the
+            tracker sees with ``reconstruct_observation``).
     """
 
     model: str
@@ -58,9 +61,12 @@ class TrainConfig:
     threads: int = 0
     model_overrides: dict[str, Any] = field(default_factory=dict)
     cigan_model: str = ""
+    cigan_images: str = "target"
 
     def __post_init__(self) -> None:
         problems = []
+        if self.cigan_images not in CIGAN_IMAGES:
+            problems.append(f"cigan_images {self.cigan_images!r} is not one of {CIGAN_IMAGES}")
         if self.preset not in SCHEDULES:
             problems.append(f"preset {self.preset!r} is not one of {sorted(SCHEDULES)}")
         for name in ("epochs", "batch_size", "checkpoint_every"):
@@ -84,6 +90,9 @@ class TrainConfig:
         """Rebuild from ``to_dict()`` output; unknown keys raise SpecError."""
         return cls(**known_fields(cls, data, "train config"))
 
+
+CIGAN_IMAGES = ("target", "both")
+"""What an inverse model trained with ``cigan_model`` sees as the CIGAN's images."""
 
 # Training schedules per preset (the model sizes live with each model's PRESETS).
 SCHEDULES: dict[str, dict[str, Any]] = {

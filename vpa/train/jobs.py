@@ -286,7 +286,10 @@ class InverseJob(_WithCigan):
     With ``--cigan`` (ours, not in the paper), in :data:`GENERATED_TARGET_SHARE` of each
     batch's rows the target o′ is replaced by the CIGAN's image of it, G(z, Q(o′), Q(o′)), so
     that the model also learns to act toward the kind of image a plan shows (the current
-    observation o stays real, as in execution). Held-out figures use real pairs only.
+    observation o stays real, as in execution). With ``cigan_images="both"`` the current
+    observation of those rows becomes G(z, Q(o), Q(o)) too, with the same z: the pair the
+    tracker compares with ``ActConfig.reconstruct_observation``. Held-out figures use real
+    pairs only.
     """
 
     name = "inverse"
@@ -298,13 +301,20 @@ class InverseJob(_WithCigan):
         if g is None:
             return batch
         target = batch[NEXT_OBS]
+        both = self.cfg.cigan_images == "both"
         with torch.no_grad():
-            s = g.encode_q(target)
             ctx = batch.get(CONTEXT) if g.config.context else None
-            imagined, _ = g.generate(s, s, None, ctx, generator=gen)
-            pick = torch.rand(target.shape[0], generator=gen, device=target.device)
+            n = target.shape[0]
+            z = torch.randn(n, g.config.z_dim, generator=gen, device=target.device)
+            s = g.encode_q(torch.cat([batch[OBS], target]) if both else target)
+            cc = None if ctx is None else (torch.cat([ctx, ctx]) if both else ctx)
+            imagined, _ = g.generate(s, s, torch.cat([z, z]) if both else z, cc)
+            pick = torch.rand(n, generator=gen, device=target.device)
             pick = (pick < GENERATED_TARGET_SHARE).view(-1, 1, 1, 1)
-        return {**batch, NEXT_OBS: torch.where(pick, imagined, target)}
+        out = {**batch, NEXT_OBS: torch.where(pick, imagined[-n:], target)}
+        if both:
+            out[OBS] = torch.where(pick, imagined[:n], batch[OBS])
+        return out
 
     def check_data(self) -> None:
         if not self.data.has_labelled:

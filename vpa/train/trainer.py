@@ -14,6 +14,7 @@ start, so a resumed run equals an uninterrupted one.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import os
 import time
@@ -80,6 +81,9 @@ def _check_resume(run: Path, cfg: TrainConfig) -> None:
         raise TrainError(f"{run} is not a vpa training run ({path}: {exc}); choose another "
                          "--out") from exc
     mine = json.loads(json.dumps(cfg.to_dict()))  # as saved: tuples become lists
+    for f in dataclasses.fields(TrainConfig):  # a field added since the run began: its default
+        if f.default is not dataclasses.MISSING:
+            saved.setdefault(f.name, f.default)
     # With a model.json the model's resolved config is compared instead (_check_same_model):
     # the same model may be asked for with other overrides once a preset's defaults change.
     exempt = RESUMABLE_CHANGES + (("model_overrides",) if (run / "model.json").is_file() else ())
