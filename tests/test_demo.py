@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from vpa.demo import DemoConfig, run_demo
-from vpa.errors import RunMismatchError
+from vpa.errors import RunMismatchError, SpecError
 from vpa.evaluate.report import executions_folder
 from vpa.log.dataset import list_episodes
 from vpa.log.reader import EpisodeReader
@@ -21,11 +21,18 @@ def test_demo_end_to_end_and_reuse(tmp_path: Path) -> None:
                      cigan_steps_per_epoch=2, tasks=2, replay_tasks=1, preset="debug")
     out = run_demo(cfg)
     assert out["dataset"]["episodes"] == {"labelled": 4, "observation": 4}
-    for name in ("cigan", "inverse", "classifier"):
+    for name in ("cigan", "inverse", "tracker", "classifier"):
         assert (Path(out["models"][name]) / "checkpoints" / "last.pt").is_file()
+    tracker = json.loads((Path(out["models"]["tracker"]) / "config.json").read_text())
+    assert tracker["cigan_images"] == "both" and tracker["cigan_model"] == out["models"]["cigan"]
     executions = list_episodes(executions_folder(tmp_path / "runs" / "eval"))
-    methods = sorted(EpisodeReader(p).facts.extra["method"] for p in executions)
+    facts = [EpisodeReader(p).facts.extra for p in executions]
+    methods = sorted(f["method"] for f in facts)
     assert methods == ["inverse-only"] * 2 + ["vpa"] * 8  # vpa[+graph][+final]
+    for f in facts:  # VPA tracks with the tracker, from G's image of the observation
+        assert f["act_config"]["reconstruct_observation"] is True
+        assert f["models"]["inverse"]["path"] == str(Path(out["models"]["tracker"]).resolve())
+        assert f["models"]["goal_inverse"]["path"] == str(Path(out["models"]["inverse"]).resolve())
     report = json.loads(Path(out["report"]["json"]).read_text())
     assert "block-wall" in json.dumps(report)
     assert "`inverse-only` | 2 |" in out["markdown"] and "`vpa` | 2 |" in out["markdown"]
@@ -44,4 +51,12 @@ def test_demo_end_to_end_and_reuse(tmp_path: Path) -> None:
     saved.write_text(json.dumps(old))
     with pytest.raises(RunMismatchError, match=r"earlier demo's cigan, trained with other "
                                                r"settings; delete .*cigan to train it again"):
+        run_demo(cfg)
+    old["lr"] = old["lr"] / 2  # the demo's own settings again
+    saved.write_text(json.dumps(old))
+    # an earlier demo's evaluation of other settings: the same kind of line
+    ev = tmp_path / "runs" / "eval" / "eval.json"
+    ev.write_text(json.dumps({**json.loads(ev.read_text()), "seed": 7}))
+    with pytest.raises(SpecError, match=r"earlier demo's evaluation, run with other settings; "
+                                        r"delete .*eval to evaluate again"):
         run_demo(cfg)

@@ -1,8 +1,16 @@
 """The main job, ``vpa demo``: block-wall from recording to a results table, end to end.
 
-    record (both streams) → build the index → train small CIGAN, inverse model, classifier
-    → evaluate VPA (interpolated and graph plans, with and without the final approach) vs
-    the inverse-only baseline on the block-wall suite → report → .rrd
+    record (both streams) → build the index → train small CIGAN, inverse model, classifier,
+    and an inverse model on the CIGAN's image pairs → evaluate VPA (interpolated and graph
+    plans, with and without the final approach) vs the inverse-only baseline on the
+    block-wall suite → report → .rrd
+
+VPA tracks its imagined waypoints with the inverse model trained on the CIGAN's images of
+real pairs (``cigan_images="both"``), from the CIGAN's image of each observation
+(``reconstruct_observation``); the final approach and the inverse-only baseline act toward
+the real goal image with the plain inverse model (the paper's baseline). Ours, not in the
+paper: on the 12k-step models it took block-wall ``vpa+graph+final`` from 65% to 90%+ and
+two-block from 20% to 80% (session 5 note).
 
 Every stage is a projection of what the stage before wrote, and each is reused when it is
 already there (recorded episodes are counted by spec hash, a finished training run is not
@@ -18,7 +26,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from vpa.errors import RunMismatchError
+from vpa.errors import RunMismatchError, SpecError
 
 DEMO_RUNS = Path("runs") / "demo-block-wall"
 
@@ -33,7 +41,8 @@ class DemoConfig:
         labelled: random-poke episodes (20 steps each) — the inverse model's data.
         observation: human episodes (20 steps each) — observation-only data for the CIGAN.
         epochs_cigan / epochs_inverse / epochs_classifier: training epochs (``small`` preset
-            models; the schedule is cut short so the whole demo stays within minutes).
+            models; the schedule is cut short so the whole demo stays within minutes); the
+            plan tracker (the inverse model on the CIGAN's images) trains ``epochs_inverse``.
         tasks: block-wall suite tasks evaluated (the suite has 20).
         replay_tasks: executions of this many tasks go into the ``.rrd``.
         threads: torch CPU threads (0: torch's default).
@@ -72,12 +81,14 @@ def _finished_as(run: Path, config: dict[str, Any], epochs: int) -> bool:
     return bool(same and done.get("epochs") == epochs)
 
 
-def _train(model: str, cfg: DemoConfig, epochs: int, **extra: Any) -> Path:
-    """Train (or reuse) one model; returns its run directory."""
+def _train(model: str, cfg: DemoConfig, epochs: int, name: str = "", **extra: Any) -> Path:
+    """Train (or reuse) one model into ``runs/<name or model>``; returns its run directory."""
     from vpa.train import resolve, train
 
+    model_name = model
+    model = name or model  # what the messages call it
     out = Path(cfg.runs) / model
-    job = resolve(model, cfg.dataset, str(out), cfg.preset, epochs=epochs, seed=cfg.seed,
+    job = resolve(model_name, cfg.dataset, str(out), cfg.preset, epochs=epochs, seed=cfg.seed,
                   threads=cfg.threads or None, **extra)
     if _finished_as(out, job.to_dict(), epochs):
         _say(f"{model}: reusing {out}")
@@ -129,12 +140,26 @@ def run_demo(cfg: DemoConfig) -> dict[str, Any]:
     # the paper; two-block 24% -> 50% with the 12k-step models, session 3 note). vpa+graph:
     # the latent path found over the encodings of the recorded frames (vpa.plan.graph; not in
     # the paper; block-wall 5% -> 55% with the 12k-step model, session 4 note).
+    # The plan tracker: the inverse model on the CIGAN's images of real pairs (both images,
+    # one z per row), tracking from G's image of each observation (not in the paper; the
+    # plain inverse model compares a sharp observation with a blurred waypoint, and pushed
+    # the block toward the waypoint in 53% of steps, session 5 note).
+    tracker = _train("inverse", cfg, cfg.epochs_inverse, name="tracker",
+                     cigan_model=str(cigan), cigan_images="both")
     methods = ("vpa", "vpa+final", "vpa+graph", "vpa+graph+final", "inverse-only")
-    _say(f"evaluating {', '.join(methods)} on {cfg.tasks} block-wall tasks")
-    result = evaluate(EvalConfig(suite="block-wall", methods=methods,
-                                 out=str(runs / "eval"), cigan=str(cigan), inverse=str(inverse),
-                                 classifier=str(classifier), tasks=cfg.tasks, seed=cfg.seed,
-                                 threads=cfg.threads))
+    _say(f"evaluating {', '.join(methods)} on {cfg.tasks} block-wall tasks (VPA tracks with "
+         f"{tracker.name}, inverse-only and the final approach act with {inverse.name})")
+    eval_cfg = EvalConfig(suite="block-wall", methods=methods, out=str(runs / "eval"),
+                          cigan=str(cigan), inverse=str(tracker), goal_inverse=str(inverse),
+                          classifier=str(classifier), tasks=cfg.tasks, seed=cfg.seed,
+                          threads=cfg.threads, act={"reconstruct_observation": True})
+    try:
+        result = evaluate(eval_cfg)
+    except SpecError as exc:
+        if "another config" not in str(exc):
+            raise
+        raise SpecError(f"{runs / 'eval'} holds an earlier demo's evaluation, run with other "
+                        f"settings; delete {runs / 'eval'} to evaluate again") from exc
     from vpa.evaluate.report import executions_folder
     from vpa.log.dataset import list_episodes
 
@@ -144,8 +169,9 @@ def run_demo(cfg: DemoConfig) -> dict[str, Any]:
     rrd = runs / "executions.rrd"
     if picked:
         replay(ReplayConfig(paths=tuple(picked), save=rrd, name="vpa demo: block-wall"))
-    summary = {"dataset": data.to_dict(), "models": {"cigan": str(cigan), "inverse": str(inverse),
-                                                     "classifier": str(classifier)},
+    summary = {"dataset": data.to_dict(),
+               "models": {"cigan": str(cigan), "inverse": str(inverse), "tracker": str(tracker),
+                          "classifier": str(classifier)},
                "report": {k: str(v) for k, v in result.paths.items()},
                "markdown": result.report.markdown(), "rrd": str(rrd) if picked else "",
                "seconds": round(time.perf_counter() - t0, 1), "config": asdict(cfg)}
