@@ -9,6 +9,8 @@
 from __future__ import annotations
 
 import json
+import sys
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -30,7 +32,9 @@ def run_provenance(run_dir: str | Path) -> dict[str, Any]:
 
     Returns:
         ``{"path", "model", "index_hash", "dataset", "domain", "seed"}``; values the run
-        does not record are "" (or -1 for the seed).
+        does not record are "" (or -1 for the seed). A run trained on a CIGAN's images
+        (``--cigan``) adds ``cigan_checkpoint_sha256`` and ``cigan_images`` (``target`` or
+        ``both``).
     """
     run = Path(run_dir)
     prov: dict[str, Any] = {}
@@ -39,9 +43,16 @@ def run_provenance(run_dir: str | Path) -> dict[str, Any]:
     model = ""
     if (run / "model.json").is_file():
         model = str(json.loads((run / "model.json").read_text()).get("name", ""))
-    return {"path": str(run.resolve()), "model": model,
-            "index_hash": str(prov.get("index_hash", "")), "dataset": str(prov.get("dataset", "")),
-            "domain": str(prov.get("domain", "")), "seed": int(prov.get("seed", -1))}
+    out = {"path": str(run.resolve()), "model": model,
+           "index_hash": str(prov.get("index_hash", "")), "dataset": str(prov.get("dataset", "")),
+           "domain": str(prov.get("domain", "")), "seed": int(prov.get("seed", -1))}
+    if prov.get("cigan_checkpoint_sha256"):
+        config: dict[str, Any] = {}
+        if (run / "config.json").is_file():
+            config = json.loads((run / "config.json").read_text())
+        out["cigan_checkpoint_sha256"] = str(prov["cigan_checkpoint_sha256"])
+        out["cigan_images"] = str(config.get("cigan_images", "target"))
+    return out
 
 
 def _load(run: str, role: str, cls: type, device: str) -> Any:
@@ -133,6 +144,29 @@ class Models:
         ``inverse``)."""
         return self.goal_inverse if self.goal_inverse is not None else self.inverse
 
+    @property
+    def tracker_draws_both(self) -> bool:
+        """The inverse model was trained on pairs whose two images the CIGAN drew
+        (``--cigan-images both``): it should track from G's image of the observation
+        (``ActConfig.reconstruct_observation``)."""
+        return self.provenance.get("inverse", {}).get("cigan_images") == "both"
+
+    def tracker_mismatch(self) -> str:
+        """Why the inverse model's training images do not match this CIGAN's ("" if they
+        do, or if it was trained on real images alone)."""
+        trained_on = self.provenance.get("inverse", {}).get("cigan_checkpoint_sha256", "")
+        path = self.provenance.get("cigan", {}).get("path", "")
+        if not trained_on or not path:
+            return ""
+        from vpa.data.index import file_sha256
+        from vpa.train.checkpoint import checkpoint_path
+
+        if file_sha256(checkpoint_path(path)) == trained_on:
+            return ""
+        return (f"the inverse model {self.provenance['inverse']['path']} was trained on the "
+                f"images of another CIGAN checkpoint than {path}'s; pass the CIGAN run it was "
+                "trained with (its provenance.json names it)")
+
     def latent_graph(self, config: GraphConfig) -> LatentGraph:
         """The graph planner's encoded frames, built on first use and kept (one per config).
 
@@ -173,3 +207,26 @@ def parse_model_arg(model: str | None, cigan: str | None = None, inverse: str | 
     parts += [""] * (3 - len(parts))
     return (cigan or parts[0] or None, inverse or parts[1] or None,
             classifier or parts[2] or None)
+
+
+def tracker_defaults(models: Models, act: Mapping[str, Any], say: bool = True
+                     ) -> dict[str, Any]:
+    """ActConfig fields the loaded models ask for, unless ``act`` sets them.
+
+    A tracker trained on the CIGAN's image pairs (``--cigan-images both``) tracks from G's
+    image of the observation (``reconstruct_observation``); it was measured at 38% instead of
+    76% on two-block without it (session 5). Says so, and warns when the tracker was trained
+    on another CIGAN's images, in one line each on stderr.
+    """
+    out: dict[str, Any] = {}
+    if say and (problem := models.tracker_mismatch()):
+        print(f"warning: {problem}", file=sys.stderr)
+    if models.tracker_draws_both and "reconstruct_observation" not in act:
+        out["reconstruct_observation"] = True
+        if say:
+            print(f"note: {models.provenance['inverse']['path']} was trained on the CIGAN's "
+                  "image pairs (--cigan-images both), so VPA tracks from G's image of each "
+                  "observation (reconstruct_observation; off: `vpa eval --set "
+                  "reconstruct_observation=false`, `vpa act --reconstruct-observation off`)",
+                  file=sys.stderr)
+    return out

@@ -45,6 +45,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--final-approach", action="store_true",
                    help="after the plan, spend the steps left on the real goal image "
                         "(not in the paper)")
+    p.add_argument("--reconstruct-observation", choices=("auto", "on", "off"), default="auto",
+                   help="track an imagined plan from G's image of the observation (auto: when "
+                        "the inverse model was trained with --cigan-images both)")
     p.add_argument("--max-steps", type=int, default=100, help="step budget")
     p.add_argument("--samples", type=int, default=8, help="candidate plans per planning call")
     p.add_argument("--select", default="auto", help="auto | first | index:K")
@@ -103,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     from vpa.act.loop import ActConfig, run_task
-    from vpa.act.models import Models, parse_model_arg
+    from vpa.act.models import Models, parse_model_arg, tracker_defaults
     from vpa.errors import ModelError
 
     if args.threads:
@@ -113,15 +116,19 @@ def run(args: argparse.Namespace) -> int:
     if not inverse:
         raise ModelError("vpa act needs an inverse-model run: --model CIGAN,INVERSE[,CLASSIFIER]"
                          " or --inverse RUN")
+    tasks, plan_file = _tasks(args)
+    models = Models.load(cigan, inverse, classifier, device=args.device,
+                         goal_inverse=args.goal_inverse)
+    explicit = ({} if args.reconstruct_observation == "auto"
+                else {"reconstruct_observation": args.reconstruct_observation == "on"})
     cfg = ActConfig(method=args.method, planner=args.planner,
                     steps_per_waypoint=args.steps_per_waypoint, replan=args.replan,
                     final_approach=args.final_approach, max_steps=args.max_steps,
                     n_plan_samples=args.samples, select=args.select,
                     seed=args.plan_seed, waypoints=args.waypoints,
-                    plan_options=parse_sets(args.set))
-    tasks, plan_file = _tasks(args)
-    models = Models.load(cigan, inverse, classifier, device=args.device,
-                         goal_inverse=args.goal_inverse)
+                    plan_options=parse_sets(args.set),
+                    **{**tracker_defaults(models, explicit, say=args.method == "vpa"),
+                       **explicit})
     results = []
     for task in tasks:
         extra = {"plan_file": str(plan_file.path)} if plan_file is not None else None

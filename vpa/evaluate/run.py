@@ -189,12 +189,19 @@ class EvalResult:
     paths: dict[str, Path] = field(default_factory=dict)
 
 
-def act_config_for(domain: str, cfg: EvalConfig, method: Method, candidate: int) -> Any:
-    """The :class:`vpa.act.ActConfig` of one execution."""
+def act_config_for(domain: str, cfg: EvalConfig, method: Method, candidate: int,
+                   model_defaults: Mapping[str, Any] | None = None) -> Any:
+    """The :class:`vpa.act.ActConfig` of one execution.
+
+    Fields come from, in order: the domain's defaults (:data:`DOMAIN_ACT`), what the models
+    ask for (``model_defaults``: a tracker trained on the CIGAN's image pairs tracks from
+    G's image of the observation), ``cfg.act``, then the method.
+    """
     from vpa.act.loop import ActConfig
 
     values: dict[str, Any] = {"planner": DEFAULT_PLANNER.get(domain, "interpolate")}
     values.update(DOMAIN_ACT.get(domain, {}))
+    values.update(model_defaults or {})
     values.update(cfg.act)
     values["method"] = method.kind
     values["seed"] = cfg.seed
@@ -279,6 +286,7 @@ class _Runner:
         self.domain = domain
         self._models: Any = None
         self._data: dict[str, Any] = {}
+        self.model_defaults: dict[str, Any] = {}
 
     def models(self) -> Any:
         from vpa.act.models import Models
@@ -292,6 +300,9 @@ class _Runner:
             if other:
                 raise ModelError(f"the {self.domain} suite needs models of {self.domain}; "
                                  f"these were trained on {other}")
+            from vpa.act.models import tracker_defaults
+
+            self.model_defaults = tracker_defaults(self._models, self.cfg.act)
         return self._models
 
     def hand_candidates(self) -> int:
@@ -331,8 +342,10 @@ class _Runner:
             return run_batch_rl(job.task, self.data(job.method), self.executions, config=fqi,
                                 max_steps=act.max_steps, episode_id=job.episode_id,
                                 extra=extra)
-        act = act_config_for(job.task.domain, self.cfg, job.method, job.candidate)
-        return run_task(job.task, self.models(), act, self.executions,
+        models = self.models()
+        act = act_config_for(job.task.domain, self.cfg, job.method, job.candidate,
+                             self.model_defaults)
+        return run_task(job.task, models, act, self.executions,
                         episode_id=job.episode_id, extra=extra)
 
 
