@@ -20,6 +20,9 @@ Cases (every time is the minimum over ``--repeats`` runs, after one warm-up run)
 - ``graph build`` / ``graph plan`` (with ``--graph-dataset``, the CIGAN's training data):
   encoding every frame and linking the graph, once (:mod:`vpa.plan.graph`), then a plan: Q's
   means of start and goal, A* over the graph, decoding and scoring.
+- ``tracking step`` / ``tracking step, reconstructed``: one inverse-model action toward a
+  waypoint (a small-preset inverse model), from the observation, or from G's image of it
+  (``reconstruct_observation``: Q's mean, then G), in the same run.
 - ``decode batched / unbatched``: the same N·K pairs through G in one call and one call per
   pair, interleaved in the same run; likewise the 50 successor pairs of one A* expansion
   through G and the classifier. The speed-up is the ratio of the two minima; the median of
@@ -55,13 +58,14 @@ from typing import Any
 import numpy as np
 import torch
 
+from vpa.act.control import InverseController
 from vpa.errors import PlanError
 from vpa.models.cigan import CIGAN
 from vpa.models.classifier import TransitionClassifier
 from vpa.models.registry import make_model
 from vpa.plan import AStarConfig, EncodeConfig, Encoding, PlanConfig, Planner, PlanResult
 from vpa.plan.astar import search
-from vpa.plan.decode import decode_paths, generate_pairs
+from vpa.plan.decode import decode_paths, generate_pairs, reconstruct
 from vpa.sim import make_env
 
 
@@ -228,6 +232,19 @@ def main() -> None:
             t_g, rg = timed(lambda: gplanner.plan(start, goal), args.repeats)
             add("graph plan", t_g, f"{rg.search['expansions']} expansions, "
                 f"{rg.search['nodes']} nodes; with encoding, decode and scoring")
+
+        # One tracking step: the inverse model's action toward a waypoint, from the
+        # observation or from G's image of it (reconstruct_observation), same process.
+        inv = make_model("inverse", "small", channels=3, head_dims=(2,),
+                         action_low=(-0.05, -0.05), action_high=(0.05, 0.05)).to(dev).eval()
+        ctl = InverseController(inv, ("dx_m", "dy_m"))
+        noise = np.zeros(g.config.z_dim, dtype=np.float32)
+        t_act, _ = timed(lambda: [ctl.act(start, goal) for _ in range(20)], args.repeats)
+        t_rec, _ = timed(lambda: [ctl.act(reconstruct(g, start, noise), goal)
+                                  for _ in range(20)], args.repeats)
+        add("tracking step", t_act / 20, "inverse model on (observation, waypoint)")
+        add("tracking step, reconstructed", t_rec / 20,
+            f"G(z, Q(o), Q(o)) first: {t_rec / t_act:.1f}x the plain step")
 
     s_dim, z_dim = g.config.s_dim, g.config.z_dim
     paths = torch.randn(args.samples, args.waypoints + 1, s_dim, device=dev)
