@@ -236,6 +236,22 @@ def test_two_block_actions_follow_the_env_order() -> None:
                           action_low=(-0.05, -0.05), action_high=(0.05, 0.05))
     with pytest.raises(ModelError, match="the environment's action is"):
         InverseController(wall_inv, ("block", "dx_m", "dy_m"))
+    # and a two-block model (a block choice) for block-wall, whose action has none
+    with pytest.raises(ModelError, match="and 2 choices, the environment's action is"):
+        InverseController(inv, ("dx_m", "dy_m"))
+
+
+def test_models_of_another_domain_are_refused_before_anything_is_written(
+        models: Models, tmp_path: Path) -> None:
+    other = Models(cigan=models.cigan, inverse=models.inverse,
+                   provenance={**models.provenance,
+                               "goal_inverse": {**models.provenance["inverse"],
+                                                "domain": "two-block"}})
+    with pytest.raises(ModelError, match=r"the block-wall tasks need models of block-wall; "
+                                         r"these were trained on \{'goal_inverse': 'two-block'"):
+        run_task(sample_task("block-wall", 3), other, ActConfig(method="inverse-only"),
+                 tmp_path)
+    assert not any(tmp_path.iterdir())
 
 
 def test_execution_log_refuses_to_end_without_done(tmp_path: Path) -> None:

@@ -119,7 +119,7 @@ def test_models_of_another_domain_are_refused(kits, tmp_path: Path) -> None:
     from vpa.errors import ModelError
 
     kit = kits("block-wall")
-    with pytest.raises(ModelError, match="two-block suite needs models of two-block"):
+    with pytest.raises(ModelError, match="two-block tasks need models of two-block"):
         evaluate(_config(kit, "two-block", tmp_path / "run", ("inverse-only",)),
                  progress=False)
 

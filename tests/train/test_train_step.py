@@ -164,6 +164,11 @@ def test_inverse_with_both_images_imagined(block_wall: Path, tmp_path: Path) -> 
     assert logged[-1]["loss"] < logged[0]["loss"]
     with pytest.raises(SpecError, match="cigan_images 'obs'"):
         debug_config("inverse", block_wall, tmp_path / "x", cigan_images="obs")
+    with pytest.raises(SpecError, match="is for the inverse model with a CIGAN run"):
+        debug_config("inverse", block_wall, tmp_path / "x", cigan_images="both")
+    with pytest.raises(SpecError, match="is for the inverse model with a CIGAN run"):
+        debug_config("classifier", block_wall, tmp_path / "x", cigan_images="both",
+                     cigan_model=str(tmp_path / "g"))
 
 
 def test_classifier_random_negatives_are_perturbed_like_positives(block_wall: Path,

@@ -38,7 +38,7 @@ class InverseController:
         has_choice = CHOICE_NAME in self.action_names
         n_cont = len(self.action_names) - int(has_choice)
         cfg = model.config
-        if cfg.action_dim != n_cont or (has_choice and cfg.n_choices < 2):
+        if cfg.action_dim != n_cont or has_choice != (cfg.n_choices >= 2):
             raise ModelError(
                 f"the inverse model predicts {cfg.action_dim} continuous value(s) and "
                 f"{cfg.n_choices} choices, the environment's action is {self.action_names}; "

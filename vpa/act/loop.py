@@ -238,6 +238,7 @@ def run_task(task: Task, models: Models, cfg: ActConfig, out_dir: str | Path, *,
     vpa = cfg.method == "vpa"
     if vpa and (plan is None or cfg.replan):
         models.require_cigan("method 'vpa'" if plan is None else "replanning")
+    models.check_domain(task.domain)
     env = make_task_env(task)
     try:
         controller = InverseController(models.inverse, env.action_names)

@@ -144,6 +144,15 @@ class Models:
         ``inverse``)."""
         return self.goal_inverse if self.goal_inverse is not None else self.inverse
 
+    def check_domain(self, domain: str) -> None:
+        """Raise ModelError when a model's run was trained on another domain than ``domain``
+        (runs that record no domain pass)."""
+        other = {role: p["domain"] for role, p in self.provenance.items()
+                 if p.get("domain") and p["domain"] != domain}
+        if other:
+            raise ModelError(f"the {domain} tasks need models of {domain}; these were trained "
+                             f"on {other}")
+
     @property
     def tracker_draws_both(self) -> bool:
         """The inverse model was trained on pairs whose two images the CIGAN drew

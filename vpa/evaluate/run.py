@@ -39,7 +39,7 @@ from typing import Any
 from vpa.act.batch_rl import method_slug
 from vpa.act.task import Task
 from vpa.config import known_fields
-from vpa.errors import ModelError, SpecError
+from vpa.errors import SpecError
 from vpa.evaluate.executions import read_outcome
 from vpa.evaluate.methods import DEFAULT_PLANNER, INVERSE_ONLY, VPA, Method, parse_methods
 from vpa.evaluate.report import EXECUTIONS_DIR, Report, build_report, write_report
@@ -295,11 +295,7 @@ class _Runner:
             self._models = Models.load(self.cfg.cigan or None, self.cfg.inverse,
                                        self.cfg.classifier or None, device=self.cfg.device,
                                        goal_inverse=self.cfg.goal_inverse or None)
-            other = {role: p["domain"] for role, p in self._models.provenance.items()
-                     if p.get("domain") and p["domain"] != self.domain}
-            if other:
-                raise ModelError(f"the {self.domain} suite needs models of {self.domain}; "
-                                 f"these were trained on {other}")
+            self._models.check_domain(self.domain)
             from vpa.act.models import tracker_defaults
 
             self.model_defaults = tracker_defaults(self._models, self.cfg.act)

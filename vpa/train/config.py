@@ -67,6 +67,10 @@ class TrainConfig:
         problems = []
         if self.cigan_images not in CIGAN_IMAGES:
             problems.append(f"cigan_images {self.cigan_images!r} is not one of {CIGAN_IMAGES}")
+        elif self.cigan_images != "target" and (self.model != "inverse" or not self.cigan_model):
+            problems.append(f"cigan_images {self.cigan_images!r} is for the inverse model with "
+                            "a CIGAN run: vpa train inverse DATA --cigan CIGAN_RUN "
+                            "--cigan-images both")
         if self.preset not in SCHEDULES:
             problems.append(f"preset {self.preset!r} is not one of {sorted(SCHEDULES)}")
         for name in ("epochs", "batch_size", "checkpoint_every"):
