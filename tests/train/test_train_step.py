@@ -162,6 +162,14 @@ def test_inverse_with_both_images_imagined(block_wall: Path, tmp_path: Path) -> 
     torch.testing.assert_close(mixed["obs"][row], want[row], atol=1e-5, rtol=1e-5)
     logged = run_steps(job, batch)
     assert logged[-1]["loss"] < logged[0]["loss"]
+    # held out: the real pairs, and the same pairs as the CIGAN draws them
+    got = job.evaluate(0, torch.Generator())
+    assert {"action_rmse", "imagined_action_rmse"} <= set(got)
+    assert got["imagined_action_rmse"] != got["action_rmse"]
+    assert job.evaluate(0, torch.Generator()) == got  # its own draws: repeatable
+    plain: Any = make_job(debug_config("inverse", block_wall, tmp_path / "p"), data,
+                          torch.device("cpu"))
+    assert not any(k.startswith("imagined_") for k in plain.evaluate(0, torch.Generator()))
     with pytest.raises(SpecError, match="cigan_images 'obs'"):
         debug_config("inverse", block_wall, tmp_path / "x", cigan_images="obs")
     with pytest.raises(SpecError, match="is for the inverse model with a CIGAN run"):

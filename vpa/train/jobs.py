@@ -295,8 +295,8 @@ class InverseJob(_WithCigan):
     name = "inverse"
     samples_kind = "labelled"
 
-    def _with_imagined_targets(self, batch: dict[str, Tensor], gen: torch.Generator
-                               ) -> dict[str, Tensor]:
+    def _with_imagined_targets(self, batch: dict[str, Tensor], gen: torch.Generator,
+                               share: float = GENERATED_TARGET_SHARE) -> dict[str, Tensor]:
         g = self.generator_model
         if g is None:
             return batch
@@ -310,7 +310,7 @@ class InverseJob(_WithCigan):
             cc = None if ctx is None else (torch.cat([ctx, ctx]) if both else ctx)
             imagined, _ = g.generate(s, s, torch.cat([z, z]) if both else z, cc)
             pick = torch.rand(n, generator=gen, device=target.device)
-            pick = (pick < GENERATED_TARGET_SHARE).view(-1, 1, 1, 1)
+            pick = (pick < share).view(-1, 1, 1, 1)
         out = {**batch, NEXT_OBS: torch.where(pick, imagined[-n:], target)}
         if both:
             out[OBS] = torch.where(pick, imagined[:n], batch[OBS])
@@ -339,28 +339,44 @@ class InverseJob(_WithCigan):
 
     @torch.no_grad()
     def evaluate(self, epoch: int, gen: torch.Generator) -> dict[str, float]:
-        """Held-out action error (env units) against predicting the training mean action."""
+        """Held-out action error (env units) against predicting the training mean action.
+
+        With ``--cigan`` also ``imagined_action_rmse`` (and ``imagined_choice_accuracy``): the
+        same pairs with the CIGAN's images in every row, as the model meets them in a plan
+        (drawn with a generator of their own, so training draws the same either way).
+        """
         m = self.model
         assert isinstance(m, inv_mod.InverseModel)
         m.eval()
-        se, se_mean, correct, n = 0.0, 0.0, 0, 0
+        kinds = ("", "imagined_") if self.generator_model is not None else ("",)
+        se = dict.fromkeys(kinds, 0.0)
+        correct = dict.fromkeys(kinds, 0)
+        se_mean, n = 0.0, 0
         mean = torch.as_tensor(self.data.action_mean, dtype=torch.float32, device=self.device)
-        for batch in self.batches("val", epoch):
-            out = m(batch[OBS], batch[NEXT_OBS])
-            a = batch[ACTION]
-            se += float(((out.action - a) ** 2).sum())
+        draws = torch.Generator(device=self.device).manual_seed(self.cfg.seed * 1_000_003 + epoch)
+        for real in self.batches("val", epoch):
+            a = real[ACTION]
+            for kind in kinds:
+                batch = self._with_imagined_targets(real, draws, share=1.0) if kind else real
+                out = m(batch[OBS], batch[NEXT_OBS])
+                se[kind] += float(((out.action - a) ** 2).sum())
+                if out.choice_logits is not None and ACTION_CHOICE in batch:
+                    correct[kind] += int((out.choice_logits.argmax(1)
+                                          == batch[ACTION_CHOICE]).sum())
             se_mean += float(((mean - a) ** 2).sum())
-            if out.choice_logits is not None and ACTION_CHOICE in batch:
-                correct += int((out.choice_logits.argmax(1) == batch[ACTION_CHOICE]).sum())
             n += a.shape[0]
         m.train()
         if n == 0:
             return {}
         dims = mean.shape[0]
-        res = {"action_rmse": (se / (n * dims)) ** 0.5,
+        res = {"action_rmse": (se[""] / (n * dims)) ** 0.5,
                "mean_action_rmse": (se_mean / (n * dims)) ** 0.5}
         if self.data.n_choices:
-            res["choice_accuracy"] = correct / n
+            res["choice_accuracy"] = correct[""] / n
+        for kind in kinds[1:]:
+            res[f"{kind}action_rmse"] = (se[kind] / (n * dims)) ** 0.5
+            if self.data.n_choices:
+                res[f"{kind}choice_accuracy"] = correct[kind] / n
         return res
 
 
