@@ -34,7 +34,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "of the targets replace half of them (ours)")
     p.add_argument("--cigan-images", choices=("target", "both"),
                    help="inverse with --cigan: the CIGAN draws the target (default) or both "
-                        "images (track with `--set reconstruct_observation=true`)")
+                        "images (vpa eval / vpa act then track from G's image of each "
+                        "observation by themselves)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="model config field, e.g. --set z_dim=0 --set context=true")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
