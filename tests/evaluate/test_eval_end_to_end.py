@@ -52,6 +52,15 @@ def test_suite_end_to_end(suite: str, kits, tmp_path: Path) -> None:
         assert report.row(suite, "vpa").plans_checked == 2
     if "vpa:hand" in labels:
         assert set(table.hand_selected) == {f"{suite}-000", f"{suite}-001"}
+    # how each method ran, read back from its episodes
+    ran = table.ran_with()
+    assert ran["vpa"]["plan_tracker"] == [Path(kit.inverse).name]
+    assert ran["vpa"]["max_steps"] == [TEST_ACT["max_steps"]]
+    assert "goal_tracker" not in ran["vpa"]  # no final approach: the goal is never tracked
+    assert ran["inverse-only"] == {"goal_tracker": [Path(kit.inverse).name],
+                                   "max_steps": [TEST_ACT["max_steps"]],
+                                   "stop_at_success": [True]}
+    assert "| `inverse-only` | – | " in report.markdown()
     # event-sourced: delete the report, rebuild it from the episodes, same bytes
     produced = (out / "report.json").read_bytes()
     for name in ("report.json", "report.md", "report.png"):

@@ -190,6 +190,7 @@ def read_outcome(path: str | Path, *, plausibility: PlausibilityConfig = DEFAULT
                 details[key] = cfg["data"][key]
         if isinstance(cfg.get("fit_seconds"), int | float):
             details["fit_seconds"] = cfg["fit_seconds"]
+        details.update(_how_it_ran(cfg, extra.get("models")))
     return Outcome(
         episode_id=facts.episode_id, file=p.name, sha256=_file_sha256(p),
         suite=str(task.get("suite", "")) or domain, task_id=str(task["task_id"]),
@@ -198,6 +199,35 @@ def read_outcome(path: str | Path, *, plausibility: PlausibilityConfig = DEFAULT
         start_distance=float(start_distance), steps=steps, reason=reason, plans=plans,
         seconds=(last - first) / 1e9, complete=done is not None and reader.status == "complete",
         plan_check=check, details=details)
+
+
+RAN_WITH = ("plan_tracker", "goal_tracker", "reconstruct_observation", "steps_per_waypoint",
+            "max_steps", "stop_at_success")
+"""What an execution ran with, as the report lists it per method (``details``):
+``plan_tracker`` the inverse-model run that tracked the plan's waypoints (VPA),
+``goal_tracker`` the one that acted toward the real goal image (inverse-only, the final
+approach), then act settings."""
+
+
+def _how_it_ran(cfg: dict[str, Any], models: Any) -> dict[str, Any]:
+    """The :data:`RAN_WITH` facts an act episode records (none for other episodes)."""
+    method = cfg.get("method")
+    if method not in ("vpa", "inverse-only") or not isinstance(models, dict):
+        return {}
+    runs = {role: Path(str(m["path"])).name for role in ("inverse", "goal_inverse")
+            if isinstance(m := models.get(role), dict) and m.get("path")}
+    out: dict[str, Any] = {}
+    vpa = method == "vpa"
+    if vpa and "inverse" in runs:
+        out["plan_tracker"] = runs["inverse"]
+    if (not vpa or cfg.get("final_approach")) and (runs.get("goal_inverse") or
+                                                    runs.get("inverse")):
+        out["goal_tracker"] = runs.get("goal_inverse") or runs["inverse"]
+    keys = RAN_WITH[2:] if vpa else ("max_steps", "stop_at_success")
+    for key in keys:
+        if key in cfg and isinstance(cfg[key], bool | int):
+            out[key] = cfg[key]
+    return out
 
 
 _THRESHOLDS: dict[str, float] = {}

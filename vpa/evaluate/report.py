@@ -23,7 +23,7 @@ from typing import Any
 from vpa import __version__
 from vpa.errors import DatasetError
 from vpa.evaluate import paper
-from vpa.evaluate.executions import Executions, Outcome, read_outcomes
+from vpa.evaluate.executions import RAN_WITH, Executions, Outcome, read_outcomes
 from vpa.evaluate.methods import (
     BATCH_RL,
     INVERSE_ONLY,
@@ -58,6 +58,23 @@ class SuiteTable:
     tasks: list[str]
     rows: list[Summary]
     hand_selected: dict[str, dict[str, Any]] = field(default_factory=dict)
+    outcomes: list[Outcome] = field(default_factory=list, repr=False)
+
+    def ran_with(self) -> dict[str, dict[str, list[Any]]]:
+        """Per label (table order), each :data:`RAN_WITH` setting's distinct values."""
+        out: dict[str, dict[str, list[Any]]] = {}
+        for r in self.rows:
+            values: dict[str, list[Any]] = {}
+            for o in self.outcomes:
+                if o.label != r.label:
+                    continue
+                for k in RAN_WITH:
+                    if k in o.details and o.details[k] not in values.setdefault(k, []):
+                        values[k].append(o.details[k])
+            values = {k: v for k, v in values.items() if v}
+            if values:
+                out[r.label] = values
+        return out
 
     def paper_row(self, label: str) -> paper.PaperRow | None:
         """The paper's row for ``label`` in this suite's domain."""
@@ -75,6 +92,7 @@ class SuiteTable:
         out: dict[str, Any] = {"suite": self.suite, "domain": self.domain,
                                "tasks": len(self.tasks), "task_ids": self.tasks, "rows": rows,
                                "hand_selected": self.hand_selected,
+                               "ran_with": self.ran_with(),
                                "paper_table": paper.TABLE_NAMES.get(self.domain)}
         if self.domain == "rope-moving":
             out["paper_rope"] = {"plausible_rate": paper.ROPE_MOVING_PLAUSIBLE,
@@ -233,6 +251,17 @@ def _suite_markdown(t: SuiteTable) -> list[str]:
                          f"{_pct(r.success_of_plausible)} ({r.successes_of_plausible}) |{extra}")
         lines += ["", "Plausible: the first plan's images keep the rope in one piece, off the "
                   "obstacles and at its length (`vpa.evaluate.plausibility`).", ""]
+    ran = t.ran_with()
+    if ran:
+        keys = [k for k in RAN_WITH if any(k in v for v in ran.values())]
+        lines += ["How the executions ran (from each episode; `/` separates values that "
+                  "differ between its executions):", "",
+                  "| Label | " + " | ".join(k.replace("_", " ") for k in keys) + " |",
+                  "|---|" + "---|" * len(keys)]
+        for label, values in ran.items():
+            lines.append(f"| `{label}` | " + " | ".join(
+                " / ".join(str(v) for v in values.get(k, [])) or "–" for k in keys) + " |")
+        lines.append("")
     if t.hand_selected:
         chosen = ", ".join(f"{task}: K={v['candidate']} of {v['candidates']}"
                            for task, v in sorted(t.hand_selected.items()))
@@ -278,7 +307,7 @@ def tables_of(outcomes: list[Outcome]) -> list[SuiteTable]:
         tables.append(SuiteTable(
             suite=suite, domain=domain, tasks=sorted({o.task_id for o in group}),
             rows=[summarize(label, rows[label]) for label in _label_order(domain, list(rows))],
-            hand_selected=hand))
+            hand_selected=hand, outcomes=group))
     return tables
 
 
