@@ -18,7 +18,9 @@ TOPIC_PLAN_IMAGE: Final = "/plan/image"
 TOPIC_PLAN_LATENT: Final = "/plan/latent"
 TOPIC_PLAN_SCORE: Final = "/plan/score"
 
-IMAGE_TOPICS: Final = (TOPIC_IMAGE, TOPIC_CONTEXT, TOPIC_GOAL_IMAGE, TOPIC_PLAN_IMAGE)
+TOPIC_TRACKER_IMAGE: Final = "/tracker/image"  # what the tracker saw (reconstruct_observation)
+IMAGE_TOPICS: Final = (TOPIC_IMAGE, TOPIC_CONTEXT, TOPIC_GOAL_IMAGE, TOPIC_PLAN_IMAGE,
+                       TOPIC_TRACKER_IMAGE)
 
 # --- streams --------------------------------------------------------------------------------
 STREAM_LABELLED: Final = "labelled"

@@ -22,6 +22,7 @@ from vpa.constants import (
     TOPIC_PLAN_LATENT,
     TOPIC_PLAN_SCORE,
     TOPIC_STATE,
+    TOPIC_TRACKER_IMAGE,
 )
 from vpa.errors import LogWriteError, ModelError, PlanError, SpecError
 from vpa.log import EpisodeReader
@@ -309,6 +310,10 @@ def test_reconstructed_observation_is_what_the_tracker_sees(models: Models,
     # the first action answers (G's image of o_0, waypoint 1); without the option, (o_0, ...)
     first = _actions(r.path)[0]
     np.testing.assert_allclose(first, ctl.act(seen, plan[1]), rtol=1e-6, atol=1e-7)
+    # the episode keeps what the tracker was given, one image per tracking step
+    steps, given = ep.frames(TOPIC_TRACKER_IMAGE)
+    assert list(steps) == [0, 1, 2]
+    np.testing.assert_array_equal(given[0], seen)
     plain_cfg = ActConfig(**{**cfg.to_dict(), "reconstruct_observation": False})
     plain = _actions(run_task(task, models, plain_cfg, tmp_path / "plain").path)[0]
     np.testing.assert_allclose(plain, ctl.act(obs[0], plan[1]), rtol=1e-6, atol=1e-7)

@@ -23,6 +23,7 @@ from vpa.constants import (
     TOPIC_CONTEXT,
     TOPIC_GOAL_IMAGE,
     TOPIC_PLAN_IMAGE,
+    TOPIC_TRACKER_IMAGE,
 )
 from vpa.log import EpisodeFacts, EpisodeWriter
 
@@ -94,12 +95,14 @@ class ExecutionShape:
 
 def write_execution(folder: Path, episode_id: str = "exec-0", steps: int = 10,
                     replan_at: tuple[int, ...] = (0, 4), waypoints: int = 6,
-                    candidates: int = 2, seed: int = 0) -> tuple[Path, ExecutionShape]:
+                    candidates: int = 2, seed: int = 0, tracker: bool = False
+                    ) -> tuple[Path, ExecutionShape]:
     """An execution following the act-loop convention of :mod:`vpa.replay`.
 
     At each step of ``replan_at`` a plan (ids 0, 1, ...) is adopted: a ``replan`` event, its
     ``waypoints`` images and latents logged at once, and scores for it and for ``candidates``
-    rejected plans (ids 100+). A ``distance`` event every step; the goal at step 0.
+    rejected plans (ids 100+). A ``distance`` event every step; the goal at step 0. With
+    ``tracker``, what the tracker was given at each step (``/tracker/image``, frame 500 + t).
     """
     facts = EpisodeFacts(
         episode_id=episode_id, stream=STREAM_EXECUTION, domain="block-wall", source="act",
@@ -122,6 +125,8 @@ def write_execution(folder: Path, episode_id: str = "exec-0", steps: int = 10,
                 for c in range(candidates):
                     ep.plan_score(t, 100 + 10 * plan + c, "score", 5.0 + c, log_time_ns=now)
             ep.image(t, frame(t, salt=seed), log_time_ns=now)
+            if tracker:
+                ep.image(t, frame(500 + t, salt=seed), TOPIC_TRACKER_IMAGE, log_time_ns=now)
             ep.state(t, [0.05 * t, 0.0], log_time_ns=now)
             ep.event(t, "distance", {"distance": distance_at(t)}, log_time_ns=now)
             if t < steps - 1:

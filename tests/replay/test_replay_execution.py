@@ -114,3 +114,17 @@ def test_executions_are_compared_on_one_timeline(tmp_path: Path, rrd_out: Path) 
         names = {v.name for v in rrd.views if v.origin.startswith(f"/episodes/execution/{eid}")}
         assert {f"{eid}: executed", f"{eid}: imagined plan", f"{eid}: goal"} <= names
     assert result.tabs == 2
+
+
+def test_what_the_tracker_saw_is_shown_beside_the_frames(tmp_path: Path, rrd_out: Path) -> None:
+    path, _ = write_execution(tmp_path, steps=6, replan_at=(0,), waypoints=6, tracker=True)
+    result = replay(ReplayConfig(paths=(path,), save=rrd_out))
+    rrd = read_rrd(rrd_out)
+    seen = f"{ROOT}/tracker/image"
+    assert rrd.steps(seen) == list(range(6))
+    for step, blob in enumerate(rrd.column(seen, "EncodedImage:blob")):
+        np.testing.assert_array_equal(decode_png(bytes(blob[0]), 3), frame(500 + step))
+    assert result.episodes[0].tracker_frames == 6
+    (tmp_path / "plain").mkdir()
+    plain, _ = write_execution(tmp_path / "plain", steps=6, replan_at=(0,), waypoints=6)
+    assert replay(ReplayConfig(paths=(plain,), save=rrd_out)).episodes[0].tracker_frames == 0

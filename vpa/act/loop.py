@@ -339,7 +339,10 @@ def _track_plans(run: _Run, models: Models, cfg: ActConfig, controller: InverseC
         for _ in range(cfg.steps_per_waypoint):
             if run.out_of_steps:
                 return "budget"
-            run.take(controller.act(seen(run.obs), target))
+            shown = seen(run.obs)
+            if shown is not run.obs:
+                run.log.tracker_view(run.step, shown)
+            run.take(controller.act(shown, target))
             if run.stop:
                 return "success"
         if cfg.replan and targets:

@@ -13,7 +13,9 @@
 
 The convention (:mod:`vpa.replay`): ``replan`` events with increasing plan ids, the adopted
 plan's waypoints on ``/plan/image`` + ``/plan/latent`` at the step it is made, ``/plan/score``
-for every candidate, a ``distance`` event per step, ``/goal/image`` at step 0. The episode
+for every candidate, a ``distance`` event per step, ``/goal/image`` at step 0, and with
+``reconstruct_observation`` the image the tracker was given on ``/tracker/image`` at each
+step it tracked a waypoint. The episode
 ends with a ``done`` event, detail ``{"success", "final_distance", "steps", "reason"}``
 (reason ``success`` | ``goal`` (the plan ran out) | ``budget`` | ``no_plan``), from which the
 evaluator computes its tables. Baselines without plans (inverse-only, batch RL) use the same
@@ -30,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from vpa.constants import STREAM_EXECUTION, TOPIC_CONTEXT, TOPIC_GOAL_IMAGE
+from vpa.constants import STREAM_EXECUTION, TOPIC_CONTEXT, TOPIC_GOAL_IMAGE, TOPIC_TRACKER_IMAGE
 from vpa.errors import LogWriteError
 from vpa.log import EpisodeFacts, EpisodeWriter
 from vpa.plan.episode import log_plan
@@ -132,6 +134,11 @@ class ExecutionLog:
         self._next_plan_id += len(result.candidates)
         self.plans += 1
         return adopted
+
+    def tracker_view(self, step: int, image: np.ndarray) -> None:
+        """The image the tracker was given for the observation at ``step`` (G's image of it,
+        with ``reconstruct_observation``)."""
+        self._writer.image(step, image, TOPIC_TRACKER_IMAGE)
 
     def event(self, step: int, kind: str, detail: Mapping[str, Any] | None = None) -> None:
         """Any other event (``no_plan``, ``note``...)."""

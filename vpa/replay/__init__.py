@@ -18,6 +18,7 @@ One recording; every episode is a subtree ``/episodes/<stream>/<id>/`` with thes
   executions add:
     goal/image               EncodedImage   the goal
     plan/image               EncodedImage   the imagined frame for that step (plan in force)
+    tracker/image            EncodedImage   what the tracker was given (reconstruct_observation)
     plan/track/{plan,waypoint} Scalars      which plan and waypoint is shown: drops = replans
     plan/score/<name>        Scalars        scores of adopted plans, one point per plan
     plan/candidates/<name>   Scalars        scores of plans considered but not adopted

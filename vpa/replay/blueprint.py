@@ -61,6 +61,8 @@ def episode_tab(ep: EpisodeSummary) -> rrb.Container:
 def _execution_row(ep: EpisodeSummary, titled: bool) -> rrb.Horizontal:
     prefix = f"{ep.episode_id}: " if titled else ""
     views: list[rrb.View] = [_image(ep, L.OBS_IMAGE, f"{prefix}executed")]
+    if ep.has(L.TRACKER_IMAGE):
+        views.append(_image(ep, L.TRACKER_IMAGE, f"{prefix}as the tracker saw it"))
     if ep.has(L.PLAN_IMAGE):
         views.append(_image(ep, L.PLAN_IMAGE, f"{prefix}imagined plan"))
     if ep.has(L.GOAL_IMAGE):

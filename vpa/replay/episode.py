@@ -24,6 +24,7 @@ from vpa.constants import (
     TOPIC_GOAL_IMAGE,
     TOPIC_IMAGE,
     TOPIC_STATE,
+    TOPIC_TRACKER_IMAGE,
 )
 from vpa.log.reader import EpisodeReader, Event
 from vpa.log.schema import decode_image_msg
@@ -50,7 +51,8 @@ class EpisodeSummary:
         episode_id / stream / domain / status: from the episode.
         path: the episode file.
         root: its entity subtree.
-        frames / context_frames / goal_frames / plan_frames: images sent per topic.
+        frames / context_frames / goal_frames / plan_frames / tracker_frames: images sent per
+            topic (tracker: what the tracker was given, with ``reconstruct_observation``).
         plans: ids of the plans drawn (executions).
         replans: number of ``replan`` events.
         distances / scores: points of the distance and plan-score plots.
@@ -72,6 +74,7 @@ class EpisodeSummary:
     context_frames: int = 0
     goal_frames: int = 0
     plan_frames: int = 0
+    tracker_frames: int = 0
     plans: tuple[int, ...] = ()
     replans: int = 0
     distances: int = 0
@@ -177,7 +180,8 @@ class _Episode:
     def images(self) -> None:
         for topic, part, key in ((TOPIC_IMAGE, L.OBS_IMAGE, "frames"),
                                  (TOPIC_CONTEXT, L.CONTEXT_IMAGE, "context_frames"),
-                                 (TOPIC_GOAL_IMAGE, L.GOAL_IMAGE, "goal_frames")):
+                                 (TOPIC_GOAL_IMAGE, L.GOAL_IMAGE, "goal_frames"),
+                                 (TOPIC_TRACKER_IMAGE, L.TRACKER_IMAGE, "tracker_frames")):
             n = _images(self.sender, self.reader, topic, L.entity(self.root, part))
             if n:
                 self.path(part)

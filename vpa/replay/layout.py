@@ -25,6 +25,7 @@ OBS_ACTION: Final = "observation/action"  # Arrows2D in image pixels: the action
 CONTEXT_IMAGE: Final = "context/image"  # EncodedImage: obstacles alone
 GOAL_IMAGE: Final = "goal/image"  # EncodedImage (executions)
 PLAN_IMAGE: Final = "plan/image"  # EncodedImage: the imagined frame for that step (executions)
+TRACKER_IMAGE: Final = "tracker/image"  # EncodedImage: what the tracker saw (executions)
 PLAN_TRACK: Final = "plan/track"  # Scalars plan/track/{plan,waypoint}: what is being tracked
 PLAN_SCORE: Final = "plan/score"  # Scalars plan/score/<name>: scores of adopted plans
 PLAN_CANDIDATES: Final = "plan/candidates"  # Scalars plan/candidates/<name>: the others
