@@ -1,4 +1,4 @@
-"""Does the tracker push the block toward the plan's waypoints? Read from block-wall executions.
+"""Does the tracker push the block toward the plan's waypoints? Read from block executions.
 
     python tools/tracking_probe.py runs/eval-bw --method vpa+graph+final --inverse runs/bw-inverse
     python tools/tracking_probe.py runs/eval-bw-tracker --method vpa+graph+final \\
@@ -13,11 +13,16 @@ it asks the same toward the *real* observation ``steps_per_waypoint`` steps late
 direction is known the same way. Axes where the block moves less than ``--min-px`` pixels
 are left out.
 
+On two-block the block meant is the one whose centroid moves most; the probe also reports
+how often the action's ``block`` is that one (which block), and the direction on the
+moved block's axes.
+
 ``--reconstruct`` gives the model G(z, Q(o), Q(o)) (the plan's z) instead of the observation,
-as ``reconstruct_observation`` does. Only block-wall (one block) is supported.
+as ``reconstruct_observation`` does. Block-wall and two-block are supported (block colours).
 
 Prints a table (the share of axes where the action points the right way, toward imagined
-waypoints and toward real frames, overall and in failed executions) and JSON.
+waypoints and toward real frames, overall and in failed executions; on two-block also the
+share of right blocks) and JSON.
 """
 
 from __future__ import annotations
@@ -41,13 +46,17 @@ from vpa.log import EpisodeReader
 from vpa.log.dataset import list_episodes
 from vpa.plan.decode import reconstruct
 from vpa.sim.block_wall import BLOCK_RGB
+from vpa.sim.two_block import BLOCK_RGBS as TWO_BLOCK_RGBS
 
-ACTIONS = ("dx_m", "dy_m")
+PALETTES: dict[str, tuple[tuple[int, int, int], ...]] = {
+    "block-wall": (BLOCK_RGB,), "two-block": tuple(TWO_BLOCK_RGBS)}
+"""The blocks' colours per domain, in block-index order (two-block's ``block`` action)."""
 
 
-def block_centroid(image: np.ndarray, tolerance: int = 60) -> np.ndarray | None:
-    """(x, y) pixel centroid of the block's colour in an (H, W, 3) image, or None."""
-    diff = np.abs(image.astype(np.int32) - np.asarray(BLOCK_RGB, dtype=np.int32)).max(axis=2)
+def block_centroid(image: np.ndarray, rgb: tuple[int, int, int] = BLOCK_RGB,
+                   tolerance: int = 60) -> np.ndarray | None:
+    """(x, y) pixel centroid of one colour in an (H, W, 3) image, or None."""
+    diff = np.abs(image.astype(np.int32) - np.asarray(rgb, dtype=np.int32)).max(axis=2)
     ys, xs = np.nonzero(diff <= tolerance)
     if len(xs) == 0:
         return None
@@ -55,22 +64,41 @@ def block_centroid(image: np.ndarray, tolerance: int = 60) -> np.ndarray | None:
 
 
 def agreement(action: np.ndarray, moved_px: np.ndarray, min_px: float) -> list[bool]:
-    """Per axis the block moves at least ``min_px``: does the action point the same way?
-
-    Image x grows with the env's x, image y shrinks with the env's y (rows go down).
-    """
+    """Per axis the block moves at least ``min_px``: does the action (dx, dy) point the same
+    way? Image x grows with the env's x, image y shrinks with the env's y (rows go down)."""
     want = np.array([moved_px[0], -moved_px[1]])
     return [bool(np.sign(action[i]) == np.sign(want[i])) for i in range(2)
             if abs(want[i]) >= min_px]
 
 
+def compare(action: np.ndarray, before: np.ndarray, after: np.ndarray, palette: Any,
+            min_px: float) -> tuple[list[bool], list[bool]]:
+    """(direction agreements, which-block agreement) of an action taking ``before`` toward
+    ``after``; the block meant is the one whose centroid moves most."""
+    moves = []
+    for rgb in palette:
+        a, b = block_centroid(before, rgb), block_centroid(after, rgb)
+        moves.append(None if a is None or b is None else b - a)
+    sizes = [-1.0 if m is None else float(np.abs(m).max()) for m in moves]
+    meant = int(np.argmax(sizes))
+    if sizes[meant] < min_px:
+        return [], []
+    move = moves[meant]
+    assert move is not None
+    if len(palette) == 1:
+        return agreement(action, move, min_px), []
+    return agreement(action[1:], move, min_px), [round(float(action[0])) == meant]
+
+
 def probe_episode(path: Path, controller: InverseController, cigan: Any, reconstruct_obs: bool,
-                  min_px: float) -> dict[str, list[bool]]:
+                  min_px: float, palette: Any) -> dict[str, list[bool]]:
     """Agreements toward imagined waypoints and toward real frames, for one execution."""
     ep = EpisodeReader(path)
+    out: dict[str, list[bool]] = {"imagined": [], "real": [], "imagined_block": [],
+                                  "real_block": []}
     replans = [e for e in ep.events() if e.kind == "replan"]
     if not replans:
-        return {"imagined": [], "real": []}
+        return out
     first = replans[0]
     spw = int(first.detail.get("steps_per_waypoint", 1))
     plan_steps, plan = ep.frames(TOPIC_PLAN_IMAGE)
@@ -81,21 +109,17 @@ def probe_episode(path: Path, controller: InverseController, cigan: Any, reconst
         raise VpaError(f"{path}: its replan event does not log the plan's noise (an execution "
                        "older than the probe); --reconstruct needs it")
     noise = np.asarray(first.detail.get("noise", []), dtype=np.float32)
-    out: dict[str, list[bool]] = {"imagined": [], "real": []}
     for k in range(len(plan) - 1):
         t = k * spw
         if t + spw >= len(obs):
             break
-        here = block_centroid(obs[t])
         seen = reconstruct(cigan, obs[t], noise, context) if reconstruct_obs else obs[t]
-        way = block_centroid(plan[k + 1])
-        later = block_centroid(obs[t + spw])
-        if here is None:
-            continue
-        if way is not None:
-            out["imagined"] += agreement(controller.act(seen, plan[k + 1]), way - here, min_px)
-        if later is not None:
-            out["real"] += agreement(controller.act(obs[t], obs[t + spw]), later - here, min_px)
+        for kind, target in (("imagined", plan[k + 1]), ("real", obs[t + spw])):
+            given = seen if kind == "imagined" else obs[t]
+            axes, block = compare(controller.act(given, target), obs[t], target, palette,
+                                  min_px)
+            out[kind] += axes
+            out[f"{kind}_block"] += block
     return out
 
 
@@ -105,18 +129,21 @@ def probe(run: Path, method: str, inverse: str, cigan: str | None, reconstruct_o
     models = Models.load(cigan, inverse)
     if reconstruct_obs and models.cigan is None:
         raise VpaError("--reconstruct needs --cigan RUN (the CIGAN that drew the plans)")
-    controller = InverseController(models.inverse, ACTIONS)
-    rows: dict[str, list[bool]] = {"imagined": [], "real": [], "imagined_failed": []}
+    keys = ("imagined", "imagined_failed", "real", "imagined_block", "real_block")
+    rows: dict[str, list[bool]] = {k: [] for k in keys}
     episodes = 0
     for path in list_episodes(executions_folder(run)):
         o = read_outcome(path)
         if o.label != method:
             continue
-        if o.domain != "block-wall":
-            raise VpaError(f"{path}: a {o.domain} execution; the probe reads block-wall only")
-        got = probe_episode(path, controller, models.cigan, reconstruct_obs, min_px)
-        rows["imagined"] += got["imagined"]
-        rows["real"] += got["real"]
+        if o.domain not in PALETTES:
+            raise VpaError(f"{path}: a {o.domain} execution; the probe reads "
+                           f"{' and '.join(PALETTES)}")
+        controller = InverseController(models.inverse, EpisodeReader(path).facts.action_names)
+        got = probe_episode(path, controller, models.cigan, reconstruct_obs, min_px,
+                            PALETTES[o.domain])
+        for k in ("imagined", "real", "imagined_block", "real_block"):
+            rows[k] += got[k]
         if not o.success:
             rows["imagined_failed"] += got["imagined"]
         episodes += 1
@@ -131,7 +158,7 @@ def probe(run: Path, method: str, inverse: str, cigan: str | None, reconstruct_o
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("run", type=Path, help="a `vpa eval` run folder (block-wall)")
+    p.add_argument("run", type=Path, help="a `vpa eval` run folder (block-wall, two-block)")
     p.add_argument("--method", default="vpa+graph+final", help="the method label to probe")
     p.add_argument("--inverse", required=True, help="the inverse-model run to ask")
     p.add_argument("--cigan", help="the CIGAN run (with --reconstruct)")
@@ -155,8 +182,11 @@ def main(argv: list[str] | None = None) -> int:
     print("|---|--:|--:|")
     for key, label in (("imagined", "the imagined waypoint"),
                        ("imagined_failed", "the imagined waypoint, failed executions"),
-                       ("real", "the real frame steps_per_waypoint later")):
-        print(f"| {label} | {a[key]['share']:.2f} | {a[key]['axes']} |")
+                       ("real", "the real frame steps_per_waypoint later"),
+                       ("imagined_block", "the imagined waypoint's block (which block)"),
+                       ("real_block", "the real frame's block (which block)")):
+        if a[key]["axes"]:
+            print(f"| {label} | {a[key]['share']:.2f} | {a[key]['axes']} |")
     print(json.dumps(result, sort_keys=True))
     return 0
 

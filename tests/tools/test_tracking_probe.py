@@ -64,3 +64,19 @@ def test_probe_of_logged_executions_and_its_errors(
         assert "no execution of method 'vpa+graph'" in capsys.readouterr().err
         assert tool.main([*argv, "--reconstruct"]) == 2
         assert "--reconstruct needs --cigan RUN" in capsys.readouterr().err
+
+
+def test_two_block_compare_names_the_block_that_moves() -> None:
+    tool = load_tool("tracking_probe")
+    palette = tool.PALETTES["two-block"]
+    with make_env("two-block") as env:
+        env.reset(seed=0)
+        env.set_state(np.array([-0.4, 0.4, 0.4, -0.4]))
+        a = env.observe()
+        env.set_state(np.array([-0.4, 0.4, 0.2, -0.2]))  # block 1: -x, +y in the env
+        b = env.observe()
+    axes, block = tool.compare(np.array([1.0, -0.1, 0.1]), a, b, palette, 1.0)
+    assert axes == [True, True] and block == [True]
+    axes, block = tool.compare(np.array([0.0, 0.1, -0.1]), a, b, palette, 1.0)
+    assert axes == [False, False] and block == [False]  # the other block, the wrong way
+    assert tool.compare(np.array([1.0, 0.0, 0.0]), a, a, palette, 1.0) == ([], [])
