@@ -158,3 +158,13 @@ def test_a_folder_written_before_goal_inverse_resumes_and_refuses_adding_one(
     with pytest.raises(SpecError, match="goal_inverse"):
         _check_resume(tmp_path, EvalConfig("block-wall", ("inverse-only",), str(tmp_path),
                                            inverse="inv", goal_inverse="plain"))
+
+
+def test_a_bad_act_setting_is_refused_before_the_folder_is_made(kits, tmp_path: Path) -> None:
+    kit = kits("block-wall")
+    out = tmp_path / "run"
+    with pytest.raises(SpecError, match="reconstruct_observation must be true or false"):
+        cfg = _config(kit, "block-wall", out, ("vpa", "vpa:hand"))
+        evaluate(EvalConfig.from_dict({**cfg.to_dict(), "act": {
+            **TEST_ACT, "reconstruct_observation": "maybe"}}), progress=False)
+    assert not out.exists()  # so the corrected rerun is not refused as "another config"

@@ -368,6 +368,9 @@ def evaluate(cfg: EvalConfig, *, progress: bool | None = None) -> EvalResult:
     suite = load_suite(cfg.suite).head(cfg.tasks)
     methods = cfg.parsed_methods
     _check_resume(out, cfg)
+    for m in methods:  # a bad act setting is an error before anything is written
+        if not m.is_batch_rl:
+            act_config_for(suite.domain, cfg, m, 0 if m.select == "hand" else -1)
     executions = out / EXECUTIONS_DIR
     executions.mkdir(parents=True, exist_ok=True)
     _write_config(out, cfg, suite)

@@ -31,6 +31,7 @@ from vpa.models.common import (
     NEXT_OBS,
     OBS,
     check_keys,
+    standard_normal,
 )
 from vpa.models.registry import entry, make_config, make_model
 from vpa.train.config import TrainConfig
@@ -288,8 +289,9 @@ class InverseJob(_WithCigan):
     that the model also learns to act toward the kind of image a plan shows (the current
     observation o stays real, as in execution). With ``cigan_images="both"`` the current
     observation of those rows becomes G(z, Q(o), Q(o)) too, with the same z: the pair the
-    tracker compares with ``ActConfig.reconstruct_observation``. Held-out figures use real
-    pairs only.
+    tracker compares with ``ActConfig.reconstruct_observation``. Held-out figures are on real
+    pairs, and with ``--cigan`` also on the same pairs as the CIGAN draws them
+    (``imagined_*``).
     """
 
     name = "inverse"
@@ -305,7 +307,7 @@ class InverseJob(_WithCigan):
         with torch.no_grad():
             ctx = batch.get(CONTEXT) if g.config.context else None
             n = target.shape[0]
-            z = torch.randn(n, g.config.z_dim, generator=gen, device=target.device)
+            z = standard_normal((n, g.config.z_dim), target, gen)
             s = g.encode_q(torch.cat([batch[OBS], target]) if both else target)
             cc = None if ctx is None else (torch.cat([ctx, ctx]) if both else ctx)
             imagined, _ = g.generate(s, s, torch.cat([z, z]) if both else z, cc)
