@@ -184,3 +184,51 @@ def test_graph_for_run_caches_the_graph_in_the_run_and_rebuilds_a_bad_cache(
         np.testing.assert_array_equal(rebuilt.indices, first.indices)
     assert LatentGraph.load(cached) is not None
     assert not list((run / CACHE_DIR).glob("*.partial"))
+
+
+def test_frame_check_drops_neighbour_links_whose_frames_differ_more_than_recorded_moves(
+        kit: Kit) -> None:
+    from vpa.plan.graph import changed_pixels
+
+    index = DatasetIndex.open(kit.dataset)
+    frames = np.asarray(index.frames)
+    g = kit.load_cigan()
+    full = LatentGraph.build(g, index, GraphConfig(neighbours=4))
+    checked = LatentGraph.build(g, index, GraphConfig(neighbours=4, frame_check=0.5))
+
+    def links(graph: LatentGraph) -> set[tuple[int, int]]:
+        return {(u, int(v)) for u in range(graph.num_nodes)
+                for v in graph.indices[graph.indptr[u]:graph.indptr[u + 1]]}
+
+    a, b = links(full), links(checked)
+    assert b <= a and all((v, u) in b for u, v in b)  # a subset, still symmetric
+    frame, nxt = index.column("frame"), index.column("next_frame")
+    ok = (nxt >= 0) & (frame != nxt)
+    recorded = {(int(x), int(y)) for x, y in zip(frame[ok], nxt[ok], strict=True)}
+    recorded |= {(y, x) for x, y in recorded}
+    assert recorded <= b  # recorded transitions are always kept
+    moves = changed_pixels(frames, frame[ok], nxt[ok])
+    cap = np.quantile(moves, 0.5)
+    dropped = a - b
+    assert dropped  # the median of recorded moves is a cap some neighbour links exceed
+    u, v = np.array(sorted(dropped)).T
+    assert (changed_pixels(frames, u, v) > cap).all()
+    kept = np.array(sorted(b - recorded)).T
+    assert (changed_pixels(frames, kept[0], kept[1]) <= cap).all()
+    # the weights still are the latent distances of the links kept
+    i = np.repeat(np.arange(checked.num_nodes), np.diff(checked.indptr))
+    np.testing.assert_allclose(checked.weights, np.linalg.norm(
+        checked.latents[i] - checked.latents[checked.indices], axis=1), rtol=1e-5)
+    assert GraphConfig(frame_check=0.5).key() != GraphConfig().key()
+    with pytest.raises(SpecError, match="frame_check must be a quantile"):
+        PlanConfig.from_dict({"planner": "graph", "graph": {"frame_check": 1.5}})
+
+
+def test_changed_pixels_counts_pixels_moved_beyond_the_tolerance() -> None:
+    from vpa.plan.graph import PIXEL_TOLERANCE, changed_pixels
+
+    frames = np.zeros((3, 8, 8, 3), np.uint8)
+    frames[1, :2, :3, 0] = 255  # 6 pixels
+    frames[2, :2, :3, 1] = PIXEL_TOLERANCE  # within the tolerance: unchanged
+    np.testing.assert_array_equal(changed_pixels(frames, np.array([0, 0, 1]),
+                                                 np.array([1, 2, 2])), [6, 0, 6])

@@ -36,6 +36,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="inverse with --cigan: the CIGAN draws the target (default) or both "
                         "images (vpa eval / vpa act then track from G's image of each "
                         "observation by themselves)")
+    p.add_argument("--symmetries", choices=("none", "d4"),
+                   help="inverse: turn or mirror each training pair and its action by one of "
+                        "the square's 8 symmetries (d4; ours) or not (none, default)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="model config field, e.g. --set z_dim=0 --set context=true")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -56,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
                   batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                   max_steps_per_epoch=args.max_steps_per_epoch, device=args.device,
                   threads=args.threads, cigan_model=args.cigan_model,
-                  cigan_images=args.cigan_images,
+                  cigan_images=args.cigan_images, symmetries=args.symmetries,
                   model_overrides=overrides or None)
     result = train(cfg, progress=not args.json)
     if args.json:

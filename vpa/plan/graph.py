@@ -45,6 +45,11 @@ from vpa.models.cigan import CIGAN
 
 ENCODE_BATCH = 512
 DISTANCE_ROWS = 1024
+PIXEL_BATCH = 2048
+PIXEL_TOLERANCE = 32
+"""A pixel has changed when some channel differs by more than this (of 255)."""
+PIXEL_SAMPLE = 20_000
+"""Recorded transitions measured for ``frame_check``'s quantile (a seeded sample)."""
 CACHE_DIR = "graph-cache"
 """Where :func:`graph_for_run` keeps built graphs inside a CIGAN run folder."""
 _ARRAYS = ("latents", "rows", "indptr", "indices", "weights")
@@ -62,6 +67,9 @@ class GraphConfig:
         dataset: the dataset whose frames are the nodes ('': the CIGAN's training dataset,
             from its run's provenance).
         seed: draws the subset when ``max_frames`` is set.
+        frame_check: drop every nearest-neighbour link whose two frames differ in more
+            pixels than this quantile of the recorded transitions' frames do (0: keep every
+            link; recorded transitions are always kept). See :func:`changed_pixels`.
     """
 
     neighbours: int = 10
@@ -70,6 +78,7 @@ class GraphConfig:
     max_frames: int = 0
     dataset: str = ""
     seed: int = 0
+    frame_check: float = 0.0
 
     def problems(self) -> list[str]:
         """Every invalid field value."""
@@ -80,11 +89,17 @@ class GraphConfig:
         if self.relaxation < 0 or self.max_frames < 0:
             out.append(f"graph relaxation and max_frames must be >= 0, got {self.relaxation}, "
                        f"{self.max_frames}")
+        if not 0.0 <= self.frame_check <= 1.0:
+            out.append(f"graph frame_check must be a quantile in [0, 1] (0: off), got "
+                       f"{self.frame_check}")
         return out
 
-    def key(self) -> tuple[int, int, str, int]:
+    def key(self) -> tuple[int | str | float, ...]:
         """What decides the graph itself (``connect`` and ``relaxation`` only the search)."""
-        return self.neighbours, self.max_frames, self.dataset, self.seed
+        base: tuple[int | str | float, ...] = (self.neighbours, self.max_frames, self.dataset,
+                                               self.seed)
+        # a graph cached before frame_check existed keeps its key
+        return (*base, self.frame_check) if self.frame_check else base
 
 
 @dataclass
@@ -185,6 +200,10 @@ class LatentGraph:
         j = np.concatenate(dst + src)
         keep = i != j
         code = np.unique(i[keep].astype(np.int64) * n + j[keep])
+        if cfg.frame_check:
+            rec_code = np.unique(np.concatenate([a[recorded] * n + b[recorded],
+                                                 b[recorded] * n + a[recorded]]))
+            code = _checked_links(code, n, rows, frames, rec_code, cfg)
         i, j = code // n, code % n  # sorted by i, then j
         indptr = np.searchsorted(i, np.arange(n + 1)).astype(np.int64)
         weights = np.linalg.norm(latents[i] - latents[j], axis=1).astype(np.float64)
@@ -318,6 +337,45 @@ def graph_for_run(cigan: CIGAN, config: GraphConfig, trained_on: str,
     if cache is not None:
         graph.save(cache)
     return graph
+
+
+def changed_pixels(frames: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(P,) pixels that differ between ``frames[a]`` and ``frames[b]`` (by more than
+    ``PIXEL_TOLERANCE`` in some channel), in chunks.
+
+    Why the graph checks its links in pixels: Q's latent space is not faithful everywhere.
+    On the two-block data (small preset) 0.3% of the nearest-neighbour links join frames
+    whose second block lies 0.7-1 m away (a recorded move: under 0.1 m), and A* takes exactly
+    such shortcuts: 11 of the suite's 50 paths had one. Their frames differ in 174-266 pixels
+    (10th-90th percentile), where 90% of recorded transitions differ in at most 125.
+    """
+    out = np.empty(len(a), dtype=np.int64)
+    for lo in range(0, len(a), PIXEL_BATCH):
+        x = np.asarray(frames[a[lo:lo + PIXEL_BATCH]], dtype=np.int16)
+        y = np.asarray(frames[b[lo:lo + PIXEL_BATCH]], dtype=np.int16)
+        out[lo:lo + PIXEL_BATCH] = (np.abs(x - y).max(axis=-1) > PIXEL_TOLERANCE).sum(axis=(1, 2))
+    return out
+
+
+def _checked_links(code: np.ndarray, n: int, rows: np.ndarray, frames: np.ndarray,
+                   recorded: np.ndarray, cfg: GraphConfig) -> np.ndarray:
+    """The link codes (i·n + j) that pass ``cfg.frame_check`` (recorded ones always do)."""
+    is_rec = np.isin(code, recorded)
+    rec = code[is_rec]
+    rec = rec[rec // n < rec % n]  # one direction of each
+    if len(rec) > PIXEL_SAMPLE:
+        rec = np.random.default_rng(cfg.seed).choice(rec, PIXEL_SAMPLE, replace=False)
+    if not len(rec):
+        return code
+    cap = float(np.quantile(changed_pixels(frames, rows[rec // n], rows[rec % n]),
+                            cfg.frame_check))
+    knn = code[~is_rec]
+    i, j = knn // n, knn % n
+    one = i < j  # each link once, both directions decided together
+    ok_pair = changed_pixels(frames, rows[i[one]], rows[j[one]]) <= cap
+    ok_code = i[one][ok_pair] * n + j[one][ok_pair]
+    ok = np.isin(np.minimum(i, j) * n + np.maximum(i, j), ok_code)
+    return np.sort(np.concatenate([code[is_rec], knn[ok]]))
 
 
 def encode_frames(cigan: CIGAN, frames: np.ndarray, rows: np.ndarray) -> np.ndarray:

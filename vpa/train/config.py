@@ -13,6 +13,7 @@ from typing import Any
 
 from vpa.config import known_fields
 from vpa.errors import SpecError
+from vpa.train.symmetries import SYMMETRIES
 
 
 @dataclass(frozen=True)
@@ -42,6 +43,9 @@ class TrainConfig:
         cigan_images: inverse model with ``cigan_model``: ``target`` (only o′ becomes the
             CIGAN's image) or ``both`` (o and o′ both do, with one z per row: the pair the
             tracker sees with ``reconstruct_observation``).
+        symmetries: inverse model: ``none``, or ``d4`` to turn or mirror each training pair
+            (and its action) by one of the square's eight symmetries (ours;
+            :mod:`vpa.train.symmetries`).
     """
 
     model: str
@@ -62,9 +66,15 @@ class TrainConfig:
     model_overrides: dict[str, Any] = field(default_factory=dict)
     cigan_model: str = ""
     cigan_images: str = "target"
+    symmetries: str = "none"
 
     def __post_init__(self) -> None:
         problems = []
+        if self.symmetries not in SYMMETRIES:
+            problems.append(f"symmetries {self.symmetries!r} is not one of {SYMMETRIES}")
+        elif self.symmetries != "none" and self.model != "inverse":
+            problems.append(f"symmetries {self.symmetries!r} is for the inverse model "
+                            "(vpa train inverse DATA --symmetries d4)")
         if self.cigan_images not in CIGAN_IMAGES:
             problems.append(f"cigan_images {self.cigan_images!r} is not one of {CIGAN_IMAGES}")
         elif self.cigan_images != "target" and (self.model != "inverse" or not self.cigan_model):

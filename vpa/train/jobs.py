@@ -34,6 +34,7 @@ from vpa.models.common import (
     standard_normal,
 )
 from vpa.models.registry import entry, make_config, make_model
+from vpa.train import symmetries
 from vpa.train.config import TrainConfig
 from vpa.train.data import TrainData
 
@@ -323,6 +324,23 @@ class InverseJob(_WithCigan):
             raise TrainError(f"{self.cfg.dataset}: the inverse model needs labelled episodes "
                              "(observations with actions) and this dataset has none; record "
                              "with a random-poke spec or convert a bag with --action-topic")
+        if self.cfg.symmetries == "d4":
+            d = self.data
+            problem = symmetries.layout_problem(d.domain, d.action_names,
+                                                [float(v) for v in d.action_low],
+                                                [float(v) for v in d.action_high])
+            if problem:
+                raise TrainError(f"{self.cfg.dataset}: {problem}; train without --symmetries")
+
+    def _with_symmetries(self, batch: dict[str, Tensor], gen: torch.Generator
+                         ) -> dict[str, Tensor]:
+        if self.cfg.symmetries != "d4":
+            return batch
+        pairs = symmetries.xy_pairs(self.data.action_names)
+        assert pairs is not None  # check_data
+        (o, o2), action = symmetries.apply_d4([batch[OBS], batch[NEXT_OBS]], batch[ACTION],
+                                              pairs, gen)
+        return {**batch, OBS: o, NEXT_OBS: o2, ACTION: action}
 
     def default_overrides(self) -> dict[str, Any]:
         low, high = self.data.action_low, self.data.action_high
@@ -336,8 +354,8 @@ class InverseJob(_WithCigan):
 
     def step(self, batch: dict[str, Tensor], opt: dict[str, torch.optim.Optimizer], epoch: int,
              gen: torch.Generator) -> dict[str, float]:
-        return _single_step(self.model, inv_mod.losses, self._with_imagined_targets(batch, gen),
-                            opt["main"])
+        batch = self._with_symmetries(self._with_imagined_targets(batch, gen), gen)
+        return _single_step(self.model, inv_mod.losses, batch, opt["main"])
 
     @torch.no_grad()
     def evaluate(self, epoch: int, gen: torch.Generator) -> dict[str, float]:
