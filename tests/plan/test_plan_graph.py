@@ -58,7 +58,7 @@ def test_search_walks_the_edges_from_start_to_goal() -> None:
 
 def test_search_cost_equals_dijkstra_on_a_random_graph(kit: Kit) -> None:
     graph = LatentGraph.build(kit.load_cigan(), DatasetIndex.open(kit.dataset),
-                              GraphConfig(neighbours=3))
+                              GraphConfig(neighbours=3, frame_check=0))
     rng = np.random.default_rng(0)
     for _ in range(5):
         a, b = rng.choice(graph.num_nodes, 2, replace=False)
@@ -75,7 +75,7 @@ def test_search_cost_equals_dijkstra_on_a_random_graph(kit: Kit) -> None:
 
 def test_build_links_recorded_transitions_and_neighbours_both_ways(kit: Kit) -> None:
     index = DatasetIndex.open(kit.dataset)
-    graph = LatentGraph.build(kit.load_cigan(), index, GraphConfig(neighbours=2))
+    graph = LatentGraph.build(kit.load_cigan(), index, GraphConfig(neighbours=2, frame_check=0))
     assert graph.num_nodes == len(index.frames)
     edges = {(u, int(v)) for u in range(graph.num_nodes)
              for v in graph.indices[graph.indptr[u]:graph.indptr[u + 1]]}
@@ -186,42 +186,48 @@ def test_graph_for_run_caches_the_graph_in_the_run_and_rebuilds_a_bad_cache(
     assert not list((run / CACHE_DIR).glob("*.partial"))
 
 
-def test_frame_check_drops_neighbour_links_whose_frames_differ_more_than_recorded_moves(
+def test_frame_check_flags_neighbour_links_whose_frames_differ_more_than_recorded_moves(
         kit: Kit) -> None:
-    from vpa.plan.graph import changed_pixels
+    from vpa.plan.graph import FLAGGED_LINK_FACTOR, changed_pixels
 
     index = DatasetIndex.open(kit.dataset)
     frames = np.asarray(index.frames)
     g = kit.load_cigan()
-    full = LatentGraph.build(g, index, GraphConfig(neighbours=4))
+    full = LatentGraph.build(g, index, GraphConfig(neighbours=4, frame_check=0))
     checked = LatentGraph.build(g, index, GraphConfig(neighbours=4, frame_check=0.5))
-
-    def links(graph: LatentGraph) -> set[tuple[int, int]]:
-        return {(u, int(v)) for u in range(graph.num_nodes)
-                for v in graph.indices[graph.indptr[u]:graph.indptr[u + 1]]}
-
-    a, b = links(full), links(checked)
-    assert b <= a and all((v, u) in b for u, v in b)  # a subset, still symmetric
+    np.testing.assert_array_equal(checked.indices, full.indices)  # every link is kept ...
+    flagged = ~np.isclose(checked.weights, full.weights)
+    np.testing.assert_allclose(checked.weights[flagged],  # ... some cost more
+                               FLAGGED_LINK_FACTOR * full.weights[flagged])
+    assert flagged.any() and not flagged.all()
+    i = np.repeat(np.arange(full.num_nodes), np.diff(full.indptr))
+    j = full.indices
+    pairs = dict(zip(zip(i.tolist(), j.tolist(), strict=True), flagged.tolist(), strict=True))
+    assert all(pairs[(b, a)] == f for (a, b), f in pairs.items())  # both ways alike
     frame, nxt = index.column("frame"), index.column("next_frame")
     ok = (nxt >= 0) & (frame != nxt)
-    recorded = {(int(x), int(y)) for x, y in zip(frame[ok], nxt[ok], strict=True)}
-    recorded |= {(y, x) for x, y in recorded}
-    assert recorded <= b  # recorded transitions are always kept
-    moves = changed_pixels(frames, frame[ok], nxt[ok])
-    cap = np.quantile(moves, 0.5)
-    dropped = a - b
-    assert dropped  # the median of recorded moves is a cap some neighbour links exceed
-    u, v = np.array(sorted(dropped)).T
-    assert (changed_pixels(frames, u, v) > cap).all()
-    kept = np.array(sorted(b - recorded)).T
-    assert (changed_pixels(frames, kept[0], kept[1]) <= cap).all()
-    # the weights still are the latent distances of the links kept
-    i = np.repeat(np.arange(checked.num_nodes), np.diff(checked.indptr))
-    np.testing.assert_allclose(checked.weights, np.linalg.norm(
-        checked.latents[i] - checked.latents[checked.indices], axis=1), rtol=1e-5)
-    assert GraphConfig(frame_check=0.5).key() != GraphConfig().key()
+    assert not any(pairs[(int(a), int(b))] for a, b in zip(frame[ok], nxt[ok], strict=True))
+    cap = np.quantile(changed_pixels(frames, frame[ok], nxt[ok]), 0.5)
+    moved = changed_pixels(frames, full.rows[i], full.rows[j])
+    recorded = {(int(a), int(b)) for a, b in zip(frame[ok], nxt[ok], strict=True)}
+    recorded |= {(b, a) for a, b in recorded}
+    knn = np.array([(a, b) not in recorded for a, b in zip(i.tolist(), j.tolist(),
+                                                            strict=True)])
+    seen = full.weights > 0  # a link of length 0 costs 0 flagged or not
+    np.testing.assert_array_equal(flagged[seen], (knn & (moved > cap))[seen])
+    assert GraphConfig(frame_check=0.5).key() != GraphConfig(frame_check=0).key()
     with pytest.raises(SpecError, match="frame_check must be a quantile"):
         PlanConfig.from_dict({"planner": "graph", "graph": {"frame_check": 1.5}})
+
+
+def test_a_flagged_link_is_taken_only_where_nothing_else_joins() -> None:
+    g = line_graph(6)
+    g.weights[:] = 1.0
+    u = np.repeat(np.arange(6), np.diff(g.indptr))
+    bridge = ((u == 2) & (g.indices == 3)) | ((u == 3) & (g.indices == 2))
+    g.weights[bridge] = 1000.0  # 2-3 flagged, and the only way across
+    found = g.search(g.latents[0], g.latents[5], connect=1)
+    assert found.nodes.tolist() == list(range(6))
 
 
 def test_changed_pixels_counts_pixels_moved_beyond_the_tolerance() -> None:

@@ -5,7 +5,10 @@ transition P(s'|s). Here the nodes are instead Q's means of the frames the CIGAN
 and the edges are what the data shows to be one move apart:
 
 - every recorded transition (o_t, o_t+1), both ways, and
-- each node's ``neighbours`` nearest nodes in latent space (made symmetric),
+- each node's ``neighbours`` nearest nodes in latent space (made symmetric), unless the two
+  frames differ in more pixels than recorded moves do: such a link costs 1000 times its
+  length (``frame_check``; Q's latent space has wormholes, links between frames far apart
+  that A* would take as shortcuts),
 
 with Euclidean edge costs. The start and goal encodings are linked to their ``connect``
 nearest nodes; A* with the Euclidean heuristic (times ``relaxation``) finds the path, and the
@@ -49,6 +52,9 @@ PIXEL_BATCH = 2048
 PIXEL_TOLERANCE = 32
 """A pixel has changed when some channel differs by more than this (of 255)."""
 PIXEL_SAMPLE = 20_000
+FLAGGED_LINK_FACTOR = 1000.0
+"""How many times its length a link that fails ``frame_check`` costs (kept, so that a graph
+the check would cut in two still finds a path)."""
 """Recorded transitions measured for ``frame_check``'s quantile (a seeded sample)."""
 CACHE_DIR = "graph-cache"
 """Where :func:`graph_for_run` keeps built graphs inside a CIGAN run folder."""
@@ -67,9 +73,12 @@ class GraphConfig:
         dataset: the dataset whose frames are the nodes ('': the CIGAN's training dataset,
             from its run's provenance).
         seed: draws the subset when ``max_frames`` is set.
-        frame_check: drop every nearest-neighbour link whose two frames differ in more
-            pixels than this quantile of the recorded transitions' frames do (0: keep every
-            link; recorded transitions are always kept). See :func:`changed_pixels`.
+        frame_check: a nearest-neighbour link whose two frames differ in more pixels than
+            this quantile of the recorded transitions' frames do costs
+            ``FLAGGED_LINK_FACTOR`` times its length, so that a path takes it only where
+            nothing else joins the two parts (0: every link costs its length, as before
+            session 6; recorded transitions are never flagged). See
+            :func:`changed_pixels` for why and what it measured.
     """
 
     neighbours: int = 10
@@ -78,7 +87,7 @@ class GraphConfig:
     max_frames: int = 0
     dataset: str = ""
     seed: int = 0
-    frame_check: float = 0.0
+    frame_check: float = 0.9
 
     def problems(self) -> list[str]:
         """Every invalid field value."""
@@ -200,13 +209,14 @@ class LatentGraph:
         j = np.concatenate(dst + src)
         keep = i != j
         code = np.unique(i[keep].astype(np.int64) * n + j[keep])
-        if cfg.frame_check:
-            rec_code = np.unique(np.concatenate([a[recorded] * n + b[recorded],
-                                                 b[recorded] * n + a[recorded]]))
-            code = _checked_links(code, n, rows, frames, rec_code, cfg)
         i, j = code // n, code % n  # sorted by i, then j
         indptr = np.searchsorted(i, np.arange(n + 1)).astype(np.int64)
         weights = np.linalg.norm(latents[i] - latents[j], axis=1).astype(np.float64)
+        if cfg.frame_check:
+            rec_code = np.unique(np.concatenate([a[recorded] * n + b[recorded],
+                                                 b[recorded] * n + a[recorded]]))
+            flagged = _flagged_links(code, n, rows, frames, rec_code, cfg)
+            weights[flagged] *= FLAGGED_LINK_FACTOR
         return cls(latents, rows, indptr, j.astype(np.int64), weights,
                    time.perf_counter() - t0, frames=frames)
 
@@ -357,25 +367,26 @@ def changed_pixels(frames: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarr
     return out
 
 
-def _checked_links(code: np.ndarray, n: int, rows: np.ndarray, frames: np.ndarray,
+def _flagged_links(code: np.ndarray, n: int, rows: np.ndarray, frames: np.ndarray,
                    recorded: np.ndarray, cfg: GraphConfig) -> np.ndarray:
-    """The link codes (i·n + j) that pass ``cfg.frame_check`` (recorded ones always do)."""
+    """(L,) bool: the links (codes i·n + j) that fail ``cfg.frame_check`` (recorded ones
+    never do; both directions of a link alike)."""
     is_rec = np.isin(code, recorded)
     rec = code[is_rec]
     rec = rec[rec // n < rec % n]  # one direction of each
     if len(rec) > PIXEL_SAMPLE:
         rec = np.random.default_rng(cfg.seed).choice(rec, PIXEL_SAMPLE, replace=False)
+    flagged = np.zeros(len(code), dtype=bool)
     if not len(rec):
-        return code
+        return flagged
     cap = float(np.quantile(changed_pixels(frames, rows[rec // n], rows[rec % n]),
                             cfg.frame_check))
-    knn = code[~is_rec]
-    i, j = knn // n, knn % n
-    one = i < j  # each link once, both directions decided together
-    ok_pair = changed_pixels(frames, rows[i[one]], rows[j[one]]) <= cap
-    ok_code = i[one][ok_pair] * n + j[one][ok_pair]
-    ok = np.isin(np.minimum(i, j) * n + np.maximum(i, j), ok_code)
-    return np.sort(np.concatenate([code[is_rec], knn[ok]]))
+    i, j = code // n, code % n
+    one = ~is_rec & (i < j)  # each link once
+    bad = one.copy()
+    bad[one] = changed_pixels(frames, rows[i[one]], rows[j[one]]) > cap
+    bad_code = code[bad]
+    return bad | (~is_rec & np.isin(j * n + i, bad_code))
 
 
 def encode_frames(cigan: CIGAN, frames: np.ndarray, rows: np.ndarray) -> np.ndarray:
