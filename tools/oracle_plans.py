@@ -1,14 +1,18 @@
-"""How well the inverse model tracks *true* plans: block-wall waypoints rendered by the simulator.
+"""How well the inverse model tracks *true* plans: block waypoints rendered by the simulator.
 
     python tools/oracle_plans.py --inverse runs/bw-inverse
     python tools/oracle_plans.py --inverse runs/bw-inverse --spacing 0.05,0.1 --steps 1,2,3
+    python tools/oracle_plans.py --inverse runs/tb-tracker --suite suites/two-block.json
 
 Separates the two halves of VPA: if the inverse model reaches the goal along a plan of real
 frames, a failing VPA run is the generated plan's fault (its images, or waypoints too far
 apart), not the controller's. For every task of the block-wall suite the oracle path goes
 from the start straight to the goal, or, when the wall is in the way, around the wall's
-nearer end (``--clearance`` beyond it); waypoints are spaced at most ``--spacing`` metres and
-rendered with ``set_state`` + ``observe``. The inverse model then takes ``--steps`` actions
+nearer end (``--clearance`` beyond it). On two-block one block goes straight to its goal, then
+the other (the other order when the first would pass through a block); a task where both
+orders collide has no oracle path and is counted apart (``no_path``), not as a failure.
+Waypoints are spaced at most ``--spacing`` metres (per coordinate on two-block) and rendered
+with ``set_state`` + ``observe``. The inverse model then takes ``--steps`` actions
 toward each waypoint, exactly as the VPA loop does (no replanning). ``inverse-only`` (the
 goal image alone, ``--max-steps`` actions) runs on the same tasks for comparison.
 
@@ -29,7 +33,7 @@ import torch
 from vpa.act.control import InverseController
 from vpa.act.models import Models
 from vpa.act.task import Task, make_task_env
-from vpa.errors import VpaError
+from vpa.errors import SimError, VpaError
 from vpa.evaluate.suites import load_suite, segment_crosses_box, wall_box
 
 
@@ -55,16 +59,41 @@ def oracle_path(task: Task, env: Any, spacing: float, clearance: float) -> list[
     return path
 
 
+def two_block_path(task: Task, env: Any, spacing: float) -> list[np.ndarray] | None:
+    """States (4,) from start to goal moving one block at a time in straight hops, or None
+    when both orders pass one block through the other (a hop's state is invalid)."""
+    start, goal = np.asarray(task.start_state, float), np.asarray(task.goal_state, float)
+    for mid in (np.concatenate([goal[:2], start[2:]]), np.concatenate([start[:2], goal[2:]])):
+        path = [start]
+        for a, b in ((start, mid), (mid, goal)):
+            n = max(1, int(np.ceil(np.abs(b - a).max() / spacing)))
+            path += [a + (b - a) * (k / n) for k in range(1, n + 1)]
+        try:
+            for q in path:
+                env.set_state(q)
+        except SimError:
+            continue
+        return path
+    return None
+
+
 def run(task: Task, controller_model: Any, mode: str, spacing: float, steps: int,
-        max_steps: int, clearance: float) -> float:
-    """Final distance to the goal of one task tracked by ``mode`` (oracle or inverse-only)."""
+        max_steps: int, clearance: float) -> float | None:
+    """Final distance to the goal of one task tracked by ``mode`` (oracle or inverse-only);
+    None when the task has no oracle path."""
     with make_task_env(task) as env:
         ctl = InverseController(controller_model, env.action_names)
         env.set_state(task.goal_state)
         goal_image = env.observe()
         targets = []
         if mode == "oracle":
-            for q in oracle_path(task, env, spacing, clearance)[1:]:
+            if task.domain == "two-block":
+                path = two_block_path(task, env, spacing)
+                if path is None:
+                    return None
+            else:
+                path = oracle_path(task, env, spacing, clearance)
+            for q in path[1:]:
                 env.set_state(q)
                 targets.append(env.observe())
         else:
@@ -80,7 +109,7 @@ def run(task: Task, controller_model: Any, mode: str, spacing: float, steps: int
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--inverse", required=True, help="block-wall inverse-model run")
+    ap.add_argument("--inverse", required=True, help="block-wall or two-block inverse-model run")
     ap.add_argument("--suite", default="suites/block-wall.json")
     ap.add_argument("--spacing", default="0.05,0.1", help="waypoint spacings, metres")
     ap.add_argument("--steps", default="1,2", help="inverse-model steps per waypoint")
@@ -104,26 +133,29 @@ def main(argv: list[str] | None = None) -> int:
     except VpaError as exc:
         print(f"oracle_plans: error: {exc}", file=sys.stderr)
         return 2
-    if suite.domain != "block-wall":
+    if suite.domain not in ("block-wall", "two-block"):
         print(f"oracle_plans: {args.suite} is a {suite.domain} suite; the oracle path is "
-              "defined for block-wall only", file=sys.stderr)
+              "defined for block-wall and two-block only", file=sys.stderr)
         return 2
     tasks = suite.tasks[: args.tasks] if args.tasks else suite.tasks
     threshold = float(suite.constraints.get("success_threshold_m", 0.5))
     rows = []
     cases = [("inverse-only", 0.0, 1)] + [("oracle", sp, k) for sp in spacings for k in steps]
     for mode, spacing, k in cases:
-        d = np.array([run(t, models.inverse, mode, spacing, k, args.max_steps,
-                          args.clearance) for t in tasks])
+        got = [run(t, models.inverse, mode, spacing, k, args.max_steps, args.clearance)
+               for t in tasks]
+        d = np.array([v for v in got if v is not None])
         rows.append({"method": mode, "spacing_m": spacing, "steps_per_waypoint": k,
-                     "tasks": len(tasks), "success": float(np.mean(d < threshold)),
-                     "l2_mean": float(d.mean()), "l2_std": float(d.std())})
-    print("| method | spacing (m) | steps/waypoint | success | L2 |")
-    print("|---|--:|--:|--:|---|")
+                     "tasks": len(d), "no_path": len(got) - len(d),
+                     "success": float(np.mean(d < threshold)) if len(d) else 0.0,
+                     "l2_mean": float(d.mean()) if len(d) else float("nan"),
+                     "l2_std": float(d.std()) if len(d) else float("nan")})
+    print("| method | spacing (m) | steps/waypoint | tasks (no oracle path) | success | L2 |")
+    print("|---|--:|--:|--:|--:|---|")
     for r in rows:
         sp = f"{r['spacing_m']:.3f}" if r["method"] == "oracle" else "—"
-        print(f"| {r['method']} | {sp} | {r['steps_per_waypoint']} | {r['success']:.0%} | "
-              f"{r['l2_mean']:.3f} ± {r['l2_std']:.3f} |")
+        print(f"| {r['method']} | {sp} | {r['steps_per_waypoint']} | {r['tasks']} "
+              f"({r['no_path']}) | {r['success']:.0%} | {r['l2_mean']:.3f} ± {r['l2_std']:.3f} |")
     out = {"suite": args.suite, "inverse": args.inverse, "threshold_m": threshold, "rows": rows}
     print(json.dumps(out))
     if args.json:

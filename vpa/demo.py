@@ -143,9 +143,11 @@ def run_demo(cfg: DemoConfig) -> dict[str, Any]:
     # The plan tracker: the inverse model on the CIGAN's images of real pairs (both images,
     # one z per row), tracking from G's image of each observation (not in the paper; the
     # plain inverse model compares a sharp observation with a blurred waypoint, and pushed
-    # the block toward the waypoint in 53% of steps, session 5 note).
+    # the block toward the waypoint in 53% of steps, session 5 note). Each of its training
+    # pairs is also turned or mirrored by one of the square's 8 symmetries (--symmetries d4,
+    # ours; two-block validation 82% -> 90% with the graph's frame check, session 6 note).
     tracker = _train("inverse", cfg, cfg.epochs_inverse, name="tracker",
-                     cigan_model=str(cigan), cigan_images="both")
+                     cigan_model=str(cigan), cigan_images="both", symmetries="d4")
     methods = ("vpa", "vpa+final", "vpa+graph", "vpa+graph+final", "inverse-only")
     _say(f"evaluating {', '.join(methods)} on {cfg.tasks} block-wall tasks (VPA tracks with "
          f"{tracker.name}, inverse-only and the final approach act with {inverse.name})")
