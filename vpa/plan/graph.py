@@ -361,9 +361,11 @@ def changed_pixels(frames: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarr
     """
     out = np.empty(len(a), dtype=np.int64)
     for lo in range(0, len(a), PIXEL_BATCH):
-        x = np.asarray(frames[a[lo:lo + PIXEL_BATCH]], dtype=np.int16)
-        y = np.asarray(frames[b[lo:lo + PIXEL_BATCH]], dtype=np.int16)
-        out[lo:lo + PIXEL_BATCH] = (np.abs(x - y).max(axis=-1) > PIXEL_TOLERANCE).sum(axis=(1, 2))
+        x = np.asarray(frames[a[lo:lo + PIXEL_BATCH]])
+        y = np.asarray(frames[b[lo:lo + PIXEL_BATCH]])
+        d = np.maximum(x, y)
+        d -= np.minimum(x, y)  # |x - y| without leaving uint8 (2x faster than int16)
+        out[lo:lo + PIXEL_BATCH] = (d.max(axis=-1) > PIXEL_TOLERANCE).sum(axis=(1, 2))
     return out
 
 
