@@ -228,6 +228,18 @@ def test_reconstruction_weighs_the_moving_object(
     assert loss == pytest.approx(expected, rel=1e-4)
 
 
+@pytest.mark.parametrize("share", [0.5, 0.1, 0.25])
+def test_reconstruction_foreground_share(share: float, monkeypatch: pytest.MonkeyPatch) -> None:
+    model = make(recon_fg_share=share)
+    batch = {"obs": scene_with_blocks(B, 0), "next_obs": scene_with_blocks(B, 1)}
+    painted = torch.full((B, 3, 64, 64), 0.9)  # every block pixel right, the scene all wrong
+    monkeypatch.setattr(model, "generate", lambda *a, **k: (painted, painted))
+    # per channel the background is 1.1 off and the blocks exact: the background's weight
+    assert reconstruction_l1(model, batch).item() == pytest.approx(1.1 * (1 - share), rel=1e-4)
+    with pytest.raises(ModelError, match="recon_fg_share must be in"):
+        make(recon_fg_share=1.0)
+
+
 def test_running_scene_only_with_balanced_reconstruction() -> None:
     assert make().scene_image() is None  # the paper's CIGAN: state_dict keys unchanged
     assert "scene" not in make().state_dict()

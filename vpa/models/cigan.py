@@ -228,6 +228,11 @@ class CIGANConfig(ConfigBase):
     static scene (the per-pixel median of the batch) by over 0.2 summed over channels. A
     block covers ~0.5% of the image, so a plain pixel mean hardly asks for it. The model
     keeps a running scene image (``CIGAN.scene``) so that encoding can weigh pixels alike."""
+    recon_fg_share: float = 0.5
+    """With ``recon_balance``: the weight of the foreground mean in the reconstruction L1 (the
+    background mean gets the rest). 0.5 weighs the halves equally; a thin object (the rope,
+    ~3% of the frame) then counts ~35x per pixel, and under L1 G paints every pixel where
+    it is over ~3% likely (the rope drawn 3x its area, session 6). Lower asks less."""
 
     def problems(self) -> list[str]:
         """Every invalid field value."""
@@ -255,6 +260,8 @@ class CIGANConfig(ConfigBase):
         weights = (self.info_weight_start, self.info_weight_step, self.info_weight_max)
         if not 0.0 <= self.interp_fraction <= 1.0:
             found.append(f"interp_fraction must be in [0, 1], got {self.interp_fraction}")
+        if not 0.0 < self.recon_fg_share < 1.0:
+            found.append(f"recon_fg_share must be in (0, 1), got {self.recon_fg_share}")
         nonneg = (*weights, self.instance_noise_start, self.transition_weight, self.recon_weight)
         if not all(w >= 0 for w in nonneg):  # also refuses NaN
             found.append("info weights, instance_noise_start, transition_weight and "
@@ -522,12 +529,14 @@ FOREGROUND_THRESHOLD = 0.2
 """A pixel is foreground when it differs from the scene by more than this, summed over C."""
 
 
-def foreground_l1(pred: Tensor, target: Tensor, scene: Tensor | None) -> Tensor:
+def foreground_l1(pred: Tensor, target: Tensor, scene: Tensor | None,
+                  fg_share: float = 0.5) -> Tensor:
     """Per-image L1 per channel: (N, C, 64, 64) x 2 [, (1, C, 64, 64)] -> (N,).
 
-    Without a scene, the plain pixel mean. With one, the mean of two means: over the pixels
-    where ``target`` differs from ``scene`` (the objects) and over the others (the static
-    scene), so that a small object counts as much as the table it stands on.
+    Without a scene, the plain pixel mean. With one, a weighted mean of two means: over the
+    pixels where ``target`` differs from ``scene`` (the objects; weight ``fg_share``) and
+    over the others (the static scene; the rest), so that a small object counts as much as
+    the table it stands on (``fg_share`` 0.5).
     """
     err = (pred - target).abs().sum(1)  # (N, 64, 64), summed over channels
     c = target.shape[1]
@@ -538,7 +547,8 @@ def foreground_l1(pred: Tensor, target: Tensor, scene: Tensor | None) -> Tensor:
     n_fg, n_bg = fg.sum(dim=(1, 2)), bg.sum(dim=(1, 2))  # (N,) each
     fg_mean = (err * fg).sum(dim=(1, 2)) / n_fg.clamp(min=1.0)
     bg_mean = (err * bg).sum(dim=(1, 2)) / n_bg.clamp(min=1.0)
-    has_fg, has_bg = (n_fg > 0).to(err.dtype), (n_bg > 0).to(err.dtype)  # an empty part drops
+    has_fg = (n_fg > 0).to(err.dtype) * fg_share  # an empty part drops
+    has_bg = (n_bg > 0).to(err.dtype) * (1.0 - fg_share)
     return (has_fg * fg_mean + has_bg * bg_mean) / ((has_fg + has_bg) * c)
 
 
@@ -565,7 +575,7 @@ def reconstruction_l1(model: CIGAN, batch: Batch, generator: Rng = None) -> Tens
         scene = real.detach().median(dim=0, keepdim=True).values  # (1, C, 64, 64)
         if model.training and model.scene_image() is not None:
             model.update_scene(scene)
-    return foreground_l1(torch.cat([o, o2]), real, scene).mean()
+    return foreground_l1(torch.cat([o, o2]), real, scene, cfg.recon_fg_share).mean()
 
 
 @torch.no_grad()
