@@ -52,10 +52,10 @@ PIXEL_BATCH = 2048
 PIXEL_TOLERANCE = 32
 """A pixel has changed when some channel differs by more than this (of 255)."""
 PIXEL_SAMPLE = 20_000
+"""Recorded transitions measured for ``frame_check``'s quantile (a seeded sample)."""
 FLAGGED_LINK_FACTOR = 1000.0
 """How many times its length a link that fails ``frame_check`` costs (kept, so that a graph
 the check would cut in two still finds a path)."""
-"""Recorded transitions measured for ``frame_check``'s quantile (a seeded sample)."""
 CACHE_DIR = "graph-cache"
 """Where :func:`graph_for_run` keeps built graphs inside a CIGAN run folder."""
 _ARRAYS = ("latents", "rows", "indptr", "indices", "weights")

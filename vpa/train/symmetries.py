@@ -11,10 +11,10 @@ times. Which block (two-block's discrete choice) is unchanged.
 
 Why: the inverse model learns from the 2k labelled transitions alone (the paper's setting).
 Its held-out action error on two-block was 0.041 against 0.089 for predicting the mean, and
-on plans of true frames it reached 78-88% of the suite depending on the seed (see the
-README's measurements of ``symmetries="d4"``).
+on plans of true frames (``tools/oracle_plans.py``) it reached 86-98% of the suite depending
+on the seed; with ``d4``, 100% for both (the README's session-6 measurements).
 
-    batch = apply_d4(batch, generator, pairs=((0, 1),))   # (dx, dy) is action entries 0, 1
+    (o, o2), action = apply_d4([o, o2], action, ((0, 1),), generator)  # (dx, dy): entries 0, 1
 
 Shape legend: B batch, C channels, H = W image side, A continuous action entries.
 """
