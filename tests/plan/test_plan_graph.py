@@ -238,3 +238,72 @@ def test_changed_pixels_counts_pixels_moved_beyond_the_tolerance() -> None:
     frames[2, :2, :3, 1] = PIXEL_TOLERANCE  # within the tolerance: unchanged
     np.testing.assert_array_equal(changed_pixels(frames, np.array([0, 0, 1]),
                                                  np.array([1, 2, 2])), [6, 0, 6])
+
+
+def test_search_goes_around_avoided_nodes_and_through_them_when_it_must() -> None:
+    # a 2 x 5 ladder: the bottom row 0..4 is the straight way, the top row 5..9 a detour
+    lat = np.array([[x, 0.0] for x in range(5)] + [[x, 1.5] for x in range(5)], np.float32)
+    links = [(x, x + 1) for x in range(4)] + [(5 + x, 6 + x) for x in range(4)] + [(0, 5), (4, 9)]
+    i = np.array([a for a, b in links] + [b for a, b in links])
+    j = np.array([b for a, b in links] + [a for a, b in links])
+    order = np.lexsort((j, i))
+    i, j = i[order], j[order]
+    g = LatentGraph(lat, np.arange(10) + 100, np.searchsorted(i, np.arange(11)), j,
+                    np.linalg.norm(lat[i] - lat[j], axis=1).astype(np.float64))
+    start, goal = np.array([-0.5, 0.0]), np.array([4.5, 0.0])
+    plain = g.search(start, goal, connect=1)
+    assert plain.node_ids.tolist() == [0, 1, 2, 3, 4] and plain.nodes.tolist()[0] == 100
+    avoid = np.zeros(10, bool)
+    avoid[2] = True
+    around = g.search(start, goal, connect=1, avoid=avoid)
+    assert around.node_ids.tolist() == [0, 5, 6, 7, 8, 9, 4]
+    avoid[7] = True  # both ways blocked: the cheaper of the two avoided nodes is taken
+    through = g.search(start, goal, connect=1, avoid=avoid)
+    assert 2 in through.node_ids.tolist() or 7 in through.node_ids.tolist()
+    np.testing.assert_array_equal(through.nodes, through.node_ids + 100)
+
+
+def test_redraw_check_avoids_the_nodes_g_draws_wrong_and_keeps_the_best_attempt(
+        kit: Kit, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    from vpa.plan import planner as planner_mod
+
+    g = kit.load_cigan()
+    graph = LatentGraph.build(g, DatasetIndex.open(kit.dataset), GraphConfig(neighbours=3))
+    start, goal, _, _, _ = scene_images(2)
+    plain = Planner(g, PlanConfig(planner="graph", waypoints=4), domain=DOMAIN,
+                    graph=graph).plan(start, goal)
+    assert "redraw_attempts" not in plain.search  # off by default
+    seen: list[list[int]] = []
+    calls = {"n": 0}
+
+    def fake_checks(images, recorded, palette, *args, **kwargs):  # type: ignore[no-untyped-def]
+        calls["n"] += 1  # the first two attempts: every inner waypoint is drawn wrong
+        ok = np.ones(len(images), bool)
+        if calls["n"] <= 2:
+            ok[1:-1] = False
+        return ok
+
+    real_search = LatentGraph.search
+
+    def spy(self, *args, **kwargs):  # type: ignore[no-untyped-def]
+        found = real_search(self, *args, **kwargs)
+        seen.append(found.node_ids.tolist())
+        avoid = kwargs.get("avoid")
+        if avoid is not None and len(seen) > 1:
+            assert avoid[seen[0]].any()  # the first path's blamed nodes are avoided
+        return found
+
+    monkeypatch.setattr(planner_mod.scoring, "redraw_checks", fake_checks)
+    monkeypatch.setattr(LatentGraph, "search", spy)
+    cfg = PlanConfig(planner="graph", waypoints=4, graph=GraphConfig(redraw_retries=5))
+    result = Planner(g, cfg, domain=DOMAIN, graph=graph).plan(start, goal)
+    assert result.search["redraw_attempts"] == 3  # two failing attempts, then a clean one
+    assert result.search["redraw_failures"] == 0
+    assert result.search["nodes"] == len(seen[-1])
+    calls["n"] = -100  # nothing ever passes: stops when no new node can be blamed
+    seen.clear()
+    result = Planner(g, cfg, domain=DOMAIN, graph=graph).plan(start, goal)
+    assert 1 <= result.search["redraw_attempts"] <= 6 and result.search["redraw_failures"] > 0
+    with pytest.raises(SpecError, match="redraw_retries"):
+        PlanConfig.from_dict({"planner": "graph", "graph": {"redraw_retries": -1}})
+    assert GraphConfig(redraw_retries=3).key() == GraphConfig().key()

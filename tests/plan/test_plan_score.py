@@ -61,3 +61,54 @@ def test_select_rules() -> None:
     assert score.select(s, "index:2") == 2
     with pytest.raises(ValueError, match="only 3 candidate"):
         score.select(s, "index:3")
+
+
+def _rope_frame() -> np.ndarray:
+    with make_env("rope-static") as env:
+        env.reset(seed=3)
+        return env.observe()
+
+
+def test_redraw_check_passes_the_frame_itself_and_fails_a_broken_fat_or_short_rope() -> None:
+    import cv2
+
+    rec = _rope_frame()
+    palette = score.PALETTES["rope-static"]
+    rope = rec[..., 0] > 191
+    ys, xs = np.nonzero(rope)
+    order = np.argsort(xs + 64 * ys) if np.ptp(ys) > np.ptp(xs) else np.argsort(64 * xs + ys)
+    broken = rec.copy()  # a gap of 4 px across the middle of the rope
+    mid = order[len(order) // 2]
+    broken[max(ys[mid] - 2, 0):ys[mid] + 3, max(xs[mid] - 2, 0):xs[mid] + 3] = 0
+    fat = rec.copy()
+    fat[cv2.dilate(rope.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)] = 255
+    short = rec.copy()  # 40% of the rope's pixels gone from one end
+    drop = order[: int(0.4 * len(order))]
+    short[ys[drop], xs[drop]] = 0
+    speck = rec.copy()  # the rope, and a 3-pixel piece broken off
+    free = np.argwhere(~cv2.dilate((rec[..., 0] > 0).astype(np.uint8),  # clear of everything
+                                   np.ones((9, 9), np.uint8)).astype(bool))
+    free = free[free[:, 1] < 58]
+    y, x = free[len(free) // 2]
+    speck[y, x:x + 3] = 255
+    gen = np.stack([rec, broken, fat, short, speck])
+    ok = score.redraw_checks(gen, np.stack([rec] * 5), palette)
+    assert score.count_objects(broken, palette) == 2
+    assert ok.tolist() == [True, False, False, False, False]
+    # a slightly thinner or thicker rope is still the frame (within 30% of its pixels)
+    thin = rec.copy()
+    thin[ys[order[::5]], xs[order[::5]]] = 0
+    assert score.redraw_checks(thin[None], rec[None], palette).tolist() == [True]
+    with pytest.raises(ValueError, match="differ"):
+        score.redraw_checks(gen[:2], gen[:1], palette)
+
+
+def test_redraw_check_without_a_palette_compares_the_foreground() -> None:
+    rec = np.full((64, 64, 3), 90, np.uint8)
+    rec[10:20, 10:20] = 250
+    same, moved, gone, big = rec.copy(), np.full_like(rec, 90), rec.copy(), rec.copy()
+    moved[30:40, 30:40] = 250  # the object elsewhere: the redraw check does not look at where
+    gone[10:20, 10:20] = 90
+    big[8:24, 8:24] = 250
+    ok = score.redraw_checks(np.stack([same, moved, gone, big]), np.stack([rec] * 4), None)
+    assert ok.tolist() == [True, True, False, False]

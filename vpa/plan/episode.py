@@ -68,7 +68,7 @@ def log_plan(writer: EpisodeWriter, step: int, first_id: int, result: PlanResult
         "plan": adopted, "planner": result.planner, "candidates": len(result.candidates),
         "waypoints": plan.waypoints, "encode_error": {"start": result.start.error,
                                                      "goal": result.goal.error},
-        "noise": plan.noise.tolist(), **(detail or {})})
+        "noise": plan.noise.tolist(), "search": dict(result.search), **(detail or {})})
     for i in range(len(plan.latents)):
         writer.image(step, plan.images[i], TOPIC_PLAN_IMAGE)
         writer.plan_latent(step, adopted, i, plan.latents[i])

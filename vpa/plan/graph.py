@@ -35,7 +35,7 @@ import json
 import os
 import time
 import zipfile
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -79,6 +79,13 @@ class GraphConfig:
             nothing else joins the two parts (0: every link costs its length, as before
             session 6; recorded transitions are never flagged). See
             :func:`changed_pixels` for why and what it measured.
+        redraw_retries: the planner's redraw check (0: off). After each search the path is
+            decoded and each waypoint image compared with the recorded frame it stands for
+            (:func:`vpa.plan.score.redraw_checks`: as many objects of each colour, their
+            area within 30%); a node G does not draw as its frame is avoided (entering it
+            costs ``FLAGGED_LINK_FACTOR`` times) and the search runs again, at most this
+            many times, like a lazy collision check. The plan with the fewest bad waypoints
+            is kept. Search only: the graph itself (its cache key) does not change.
     """
 
     neighbours: int = 10
@@ -88,6 +95,7 @@ class GraphConfig:
     dataset: str = ""
     seed: int = 0
     frame_check: float = 0.9
+    redraw_retries: int = 0
 
     def problems(self) -> list[str]:
         """Every invalid field value."""
@@ -98,13 +106,16 @@ class GraphConfig:
         if self.relaxation < 0 or self.max_frames < 0:
             out.append(f"graph relaxation and max_frames must be >= 0, got {self.relaxation}, "
                        f"{self.max_frames}")
+        if self.redraw_retries < 0:
+            out.append(f"graph redraw_retries must be >= 0 (0: off), got {self.redraw_retries}")
         if not 0.0 <= self.frame_check <= 1.0:
             out.append(f"graph frame_check must be a quantile in [0, 1] (0: off), got "
                        f"{self.frame_check}")
         return out
 
     def key(self) -> tuple[int | str | float, ...]:
-        """What decides the graph itself (``connect`` and ``relaxation`` only the search)."""
+        """What decides the graph itself (``connect``, ``relaxation`` and ``redraw_retries``
+        only the search)."""
         base: tuple[int | str | float, ...] = (self.neighbours, self.max_frames, self.dataset,
                                                self.seed)
         # a graph cached before frame_check existed keeps its key
@@ -120,12 +131,14 @@ class GraphPath:
         nodes: (M,) frame rows of the dataset the path passes through.
         expansions: nodes expanded.
         seconds: wall time.
+        node_ids: (M,) the graph's node indices of ``nodes`` (for ``search(avoid=...)``).
     """
 
     latents: np.ndarray
     nodes: np.ndarray
     expansions: int
     seconds: float
+    node_ids: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
     def stats(self) -> dict[str, float | int]:
         """JSON-able counters."""
@@ -264,8 +277,11 @@ class LatentGraph:
         return np.array(self.frames[row])
 
     def search(self, start: np.ndarray, goal: np.ndarray, *, connect: int = 10,
-               relaxation: float = 1.0) -> GraphPath:
+               relaxation: float = 1.0, avoid: np.ndarray | None = None) -> GraphPath:
         """A* from ``start`` to ``goal`` (latents (S,)) through the graph.
+
+        ``avoid``: (N,) bool, nodes that cost ``FLAGGED_LINK_FACTOR`` times the link's
+        length to enter (the redraw check's bad nodes); None: none.
 
         Raises:
             PlanError: no path (the start's and the goal's nodes lie in different components).
@@ -280,9 +296,11 @@ class LatentGraph:
         firsts = np.argpartition(d_start, k - 1)[:k]
         lasts = set(np.argpartition(h, k - 1)[:k].tolist())
         goal_node = n  # virtual: reached from the goal's nearest nodes
+        factor = [1.0] * n if avoid is None else np.where(
+            np.asarray(avoid, dtype=bool), FLAGGED_LINK_FACTOR, 1.0).tolist()
         heap: list[tuple[float, float, int, int]] = [
-            (float(d_start[j] + relaxation * h[j]), float(d_start[j]), int(j), -1)
-            for j in firsts]
+            (float(d_start[j] * factor[j] + relaxation * h[j]), float(d_start[j] * factor[j]),
+             int(j), -1) for j in firsts]
         heapq.heapify(heap)
         parent: dict[int, int] = {}
         expansions = 0
@@ -301,14 +319,14 @@ class LatentGraph:
                 nodes = np.array(chain[::-1], dtype=np.int64)
                 latents = np.concatenate([start[None], self.latents[nodes], goal[None]])
                 return GraphPath(latents.astype(np.float32), self.rows[nodes], expansions,
-                                 time.perf_counter() - t0)
+                                 time.perf_counter() - t0, node_ids=nodes)
             expansions += 1
             if node in lasts:
                 heapq.heappush(heap, (g + float(h[node]), g + float(h[node]), goal_node, node))
             lo, hi = indptr[node], indptr[node + 1]
             for nb, w in zip(indices[lo:hi].tolist(), weights[lo:hi].tolist(), strict=True):
                 if nb not in parent:
-                    g2 = g + w
+                    g2 = g + w * factor[nb]
                     heapq.heappush(heap, (g2 + relaxation * float(h[nb]), g2, nb, node))
         raise PlanError(f"no plan found: the graph of {n} recorded frames has no path from the "
                         f"start's nearest frames to the goal's ({expansions} expanded); record "

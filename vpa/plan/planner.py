@@ -31,7 +31,7 @@ from vpa.plan import score as scoring
 from vpa.plan.astar import AStarConfig, search
 from vpa.plan.decode import decode_paths
 from vpa.plan.encode import EncodeConfig, Encoding, encode
-from vpa.plan.graph import GraphConfig, LatentGraph
+from vpa.plan.graph import GraphConfig, GraphPath, LatentGraph
 from vpa.plan.images import check_image, to_tensor, to_uint8
 from vpa.plan.interpolate import interpolate
 
@@ -289,13 +289,10 @@ class Planner:
             path = torch.as_tensor(found_path.latents, device=self.device)
             stats = found_path.stats()
         elif cfg.planner in GRAPH_PLANNERS:
-            assert self.graph is not None
-            g_path = self.graph.search(s_enc.latent, g_enc.latent, connect=cfg.graph.connect,
-                                       relaxation=cfg.graph.relaxation)
             k = cfg.waypoints if waypoints is None else waypoints
-            pick = even_waypoints(g_path.latents, k)
+            g_path, pick, stats = self._graph_search(s_enc, g_enc, start, goal, ctx, k,
+                                                     redraw=cfg.planner == "graph")
             path = torch.as_tensor(g_path.latents[pick], device=self.device)
-            stats = g_path.stats()
             if cfg.planner == "graph-frames":
                 return self._recorded(g_path.nodes, pick, path, start, goal, s_enc, g_enc,
                                       stats, t0, t_enc)
@@ -321,6 +318,69 @@ class Planner:
         return PlanResult(candidates=candidates, chosen=chosen, start=s_enc, goal=g_enc,
                           planner=cfg.planner, search=stats,
                           timings=_timings(t0, t_enc, t_search, t_dec, t_score))
+
+    def _graph_search(self, s_enc: Encoding, g_enc: Encoding, start: np.ndarray,
+                      goal: np.ndarray, ctx: torch.Tensor | None, k: int, redraw: bool
+                      ) -> tuple[GraphPath, np.ndarray, dict[str, float | int]]:
+        """The graph path and its picked waypoints, with the redraw check when it is on.
+
+        Redraw check (``graph.redraw_retries`` > 0, decoded plans only): the path's waypoints
+        are decoded with the start's z and each image compared with the frame it stands for
+        (a node's recorded frame; the real start and goal at the ends). A node whose image
+        fails is avoided and the search runs again; a failing start or goal image blames the
+        node next to it. The attempt with the fewest failing images is returned.
+        """
+        assert self.graph is not None
+        gcfg = self.config.graph
+        retries = gcfg.redraw_retries if redraw else 0
+        avoid = np.zeros(self.graph.num_nodes, dtype=bool) if retries else None
+        best: tuple[int, GraphPath, np.ndarray] | None = None
+        attempts = 0
+        for _ in range(retries + 1):
+            g_path = self.graph.search(s_enc.latent, g_enc.latent, connect=gcfg.connect,
+                                       relaxation=gcfg.relaxation, avoid=avoid)
+            pick = even_waypoints(g_path.latents, k)
+            attempts += 1
+            if avoid is None:
+                return g_path, pick, g_path.stats()
+            failing, bad = self._redraw_failures(g_path, pick, s_enc, start, goal, ctx)
+            if best is None or failing < best[0]:
+                best = (failing, g_path, pick)
+            fresh = [b for b in bad if not avoid[b]]
+            if not failing or not fresh:
+                break
+            avoid[fresh] = True
+        assert best is not None
+        failures, g_path, pick = best
+        return g_path, pick, {**g_path.stats(), "redraw_attempts": attempts,
+                              "redraw_failures": failures}
+
+    def _redraw_failures(self, g_path: GraphPath, pick: np.ndarray, s_enc: Encoding,
+                         start: np.ndarray, goal: np.ndarray, ctx: torch.Tensor | None
+                         ) -> tuple[int, list[int]]:
+        """How many waypoint images fail the redraw check, and the graph node ids blamed."""
+        assert self.graph is not None
+        lat = torch.as_tensor(g_path.latents[pick], device=self.device)[None]  # (1, K+1, S)
+        z = torch.as_tensor(s_enc.noise, device=self.device)[None]  # (1, Z)
+        images = to_uint8(decode_paths(self.cigan, lat, z, ctx)[0])  # (K+1, 64, 64, C)
+        last = len(g_path.latents) - 1
+        refs = [start if p == 0 else goal if p == last
+                else self.graph.frame(int(g_path.nodes[p - 1])) for p in pick.tolist()]
+        palette = scoring.PALETTES.get(self.domain)
+        ok = scoring.redraw_checks(images, np.stack([np.asarray(r).reshape(images.shape[1:])
+                                                     for r in refs]), palette)
+        blamed: list[int] = []
+        for i in np.flatnonzero(~ok).tolist():
+            p = int(pick[i])
+            if p == 0 and len(pick) > 2:  # the start: blame the next node
+                p = int(pick[1])
+            elif p == last and len(pick) > 2:  # the goal: blame the node before it
+                p = int(pick[-2])
+            if 0 < p < last:
+                node = int(g_path.node_ids[p - 1])
+                if node not in blamed:
+                    blamed.append(node)
+        return int((~ok).sum()), blamed
 
     def _recorded(self, nodes: np.ndarray, pick: np.ndarray, path: torch.Tensor,
                   start: np.ndarray, goal: np.ndarray, s_enc: Encoding, g_enc: Encoding,

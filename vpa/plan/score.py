@@ -84,6 +84,13 @@ def _count(label: np.ndarray, n_objects: int, min_area_px: int) -> int:
     return sum(_components(label == k, min_area_px) for k in range(n_objects))
 
 
+def _foreground(image: np.ndarray) -> np.ndarray:
+    """(H, W) bool: pixels far from the image's median border colour (unknown domains)."""
+    pix = image.astype(np.int32)
+    border = np.concatenate([pix[0], pix[-1], pix[:, 0], pix[:, -1]])  # (4W, C)
+    return np.abs(pix - np.median(border, axis=0)).max(axis=2) > _FOREGROUND_DIFF
+
+
 def count_objects(image: np.ndarray, palette: Palette | None = None,
                   min_area_px: int = MIN_AREA_PX) -> int:
     """Objects in one uint8 (H, W, C) frame: connected components per object colour.
@@ -100,11 +107,7 @@ def count_objects(image: np.ndarray, palette: Palette | None = None,
     if img.ndim == 2:
         img = img[:, :, None]
     if palette is None:
-        pix = img.astype(np.int32)
-        border = np.concatenate([pix[0], pix[-1], pix[:, 0], pix[:, -1]])  # (4W, C)
-        ref = np.median(border, axis=0)
-        mask = np.abs(pix - ref).max(axis=2) > _FOREGROUND_DIFF
-        return _components(mask, min_area_px)
+        return _components(_foreground(img), min_area_px)
     return _count(_labels(img[None], palette)[0], len(palette.objects), min_area_px)
 
 
@@ -133,6 +136,63 @@ def object_checks(frames: np.ndarray, palette: Palette | None, expected: int,
         counts = [_count(lab, len(palette.objects), min_area_px) for lab in labels]
     ok = (np.asarray(counts) == expected).astype(np.float64).reshape(n, k1)  # (N, K+1)
     return ok[:, :-1] * ok[:, 1:]  # both frames of the pair
+
+
+REDRAW_MIN_AREA_PX = 3
+"""Components of at least this many pixels count in the redraw check: a recorded frame holds
+no specks, so a small one G draws is already a piece broken off (the rope's plausibility check
+counts pieces from 3 pixels too)."""
+REDRAW_AREA_TOLERANCE = 0.3
+"""A redrawn object's area may differ from the recorded one's by this share (the rope's
+plausibility check allows the same, :mod:`vpa.evaluate.plausibility`)."""
+
+
+def _objects(label: np.ndarray, n_objects: int, min_area_px: int) -> list[tuple[int, int]]:
+    """(components, pixels) of each object colour of one label image."""
+    return [(_components(label == k, min_area_px), int((label == k).sum()))
+            for k in range(n_objects)]
+
+
+def redraw_checks(generated: np.ndarray, recorded: np.ndarray, palette: Palette | None,
+                  min_area_px: int = REDRAW_MIN_AREA_PX,
+                  tolerance: float = REDRAW_AREA_TOLERANCE) -> np.ndarray:
+    """Whether each generated frame draws the objects of the recorded frame it stands for.
+
+    For each object colour of the palette (the foreground, for an unknown domain) the
+    generated frame holds as many components of at least ``min_area_px`` pixels as the
+    recorded one, and as many pixels within ``tolerance``. Used by the graph planner's
+    redraw check (:mod:`vpa.plan.graph`): a graph node is a recorded frame, so what G draws
+    for it can be compared with the frame itself.
+
+    Args:
+        generated: uint8 (F, H, W, C) frames drawn by G.
+        recorded: uint8 (F, H, W, C) the frames they stand for.
+        palette: the domain's colours, or None.
+        min_area_px: smaller components are noise.
+        tolerance: relative pixel-count deviation allowed.
+
+    Returns:
+        (F,) bool.
+    """
+    gen, rec = np.asarray(generated), np.asarray(recorded)
+    if gen.shape != rec.shape:
+        raise ValueError(f"generated frames {gen.shape} and recorded frames {rec.shape} differ")
+    if palette is None:
+        def fg(image: np.ndarray) -> list[tuple[int, int]]:
+            mask = _foreground(image)
+            return [(_components(mask, min_area_px), int(mask.sum()))]
+
+        pairs = [(fg(g), fg(r)) for g, r in zip(gen, rec, strict=True)]
+    else:
+        n = len(palette.objects)
+        lg, lr = _labels(gen, palette), _labels(rec, palette)  # (F, H, W) each
+        pairs = [(_objects(a, n, min_area_px), _objects(b, n, min_area_px))
+                 for a, b in zip(lg, lr, strict=True)]
+    out = np.empty(len(pairs), dtype=bool)
+    for i, (drawn, real) in enumerate(pairs):
+        out[i] = all(cg == cr and abs(pg - pr) <= tolerance * pr
+                     for (cg, pg), (cr, pr) in zip(drawn, real, strict=True))
+    return out
 
 
 def transition_scores(c: np.ndarray, f: np.ndarray, alpha: float = ALPHA,
