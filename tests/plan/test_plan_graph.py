@@ -307,3 +307,42 @@ def test_redraw_check_avoids_the_nodes_g_draws_wrong_and_keeps_the_best_attempt(
     with pytest.raises(SpecError, match="redraw_retries"):
         PlanConfig.from_dict({"planner": "graph", "graph": {"redraw_retries": -1}})
     assert GraphConfig(redraw_retries=3).key() == GraphConfig().key()
+
+
+def test_redraw_check_avoids_nodes_whose_object_lies_on_the_scenes_obstacles(
+        kit: Kit, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    import dataclasses
+
+    from vpa.plan import planner as planner_mod
+
+    g = kit.load_cigan()
+    graph = LatentGraph.build(g, DatasetIndex.open(kit.dataset), GraphConfig(neighbours=3))
+    start, goal, context, _, _ = scene_images(2)
+    plain = graph.search(*(e.latent for e in Planner(g, PlanConfig(), domain=DOMAIN)
+                           .encode(np.stack([start, goal]))))
+    used = plain.node_ids.tolist()
+    palette = planner_mod.scoring.PALETTES[DOMAIN]
+    monkeypatch.setitem(planner_mod.scoring.PALETTES, DOMAIN,
+                        dataclasses.replace(palette, obstacles=(palette.others[-1],)))
+    seen = []
+
+    def fake_on(frames, ctx, pal):  # type: ignore[no-untyped-def]
+        seen.append(len(frames))
+        out = np.zeros(len(frames), bool)
+        out[used] = True  # the plain path's nodes are "on an obstacle"
+        return out
+
+    monkeypatch.setattr(planner_mod.scoring, "on_obstacles", fake_on)
+    monkeypatch.setattr(Planner, "_redraw_failures", lambda self, *a: (0, []))
+    cfg = PlanConfig(planner="graph", waypoints=4, graph=GraphConfig(redraw_retries=2))
+    planner = Planner(g, cfg, domain=DOMAIN, graph=graph)
+    s_enc, g_enc = planner.encode(np.stack([start, goal]))
+    # a C3IGAN's planner passes the scene's context image on (this kit's CIGAN has none)
+    path, _, stats = planner._graph_search(s_enc, g_enc, start, goal, context, 4, True)
+    assert seen == [graph.num_nodes] and len(used) >= 1
+    assert stats["blocked_nodes"] == len(set(used))
+    assert not set(path.node_ids.tolist()) & set(used)  # around them (the graph allows it)
+    planner._graph_search(s_enc, g_enc, start, goal, context, 4, True)
+    assert seen == [graph.num_nodes]  # kept for the same scene
+    *_, stats = planner._graph_search(s_enc, g_enc, start, goal, None, 4, True)
+    assert stats["blocked_nodes"] == 0

@@ -112,3 +112,25 @@ def test_redraw_check_without_a_palette_compares_the_foreground() -> None:
     big[8:24, 8:24] = 250
     ok = score.redraw_checks(np.stack([same, moved, gone, big]), np.stack([rec] * 4), None)
     assert ok.tolist() == [True, True, False, False]
+
+
+def test_on_obstacles_finds_the_frames_whose_rope_lies_on_this_scenes_obstacles() -> None:
+    with make_env("rope-moving") as env:
+        env.reset(seed=1)
+        frame, context = env.observe(), env.context()
+    palette = score.PALETTES["rope-moving"]
+    import cv2
+
+    inner = cv2.erode((context[..., 0] == 128).astype(np.uint8), np.ones((7, 7), np.uint8))
+    obstacle = np.argwhere(inner.astype(bool))
+    assert len(obstacle) > 0
+    y, x = obstacle[len(obstacle) // 2]
+    on = frame.copy()
+    on[y - 1:y + 2, x - 1:x + 2] = 255  # 9 rope pixels inside an obstacle
+    edge = frame.copy()  # one pixel on the obstacle's rim does not count
+    rim = np.argwhere((context[..., 0] == 128) & (np.roll(context[..., 0], 1, axis=1) == 0))
+    edge[rim[0][0], rim[0][1]] = 255
+    flags = score.on_obstacles(np.stack([frame, on, edge]), context, palette)
+    assert flags.tolist() == [False, True, False]
+    assert not score.on_obstacles(on[None], np.zeros_like(context), palette).any()
+    assert not score.on_obstacles(on[None], context, score.PALETTES["block-wall"]).any()

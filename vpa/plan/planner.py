@@ -199,6 +199,7 @@ class Planner:
                  graph: LatentGraph | None = None) -> None:
         self.cigan = cigan.eval()
         self.graph = graph
+        self._blocked: dict[bytes, np.ndarray] = {}
         self.classifier = classifier.eval() if classifier is not None else None
         self.config = config or PlanConfig()
         self.domain = domain
@@ -290,7 +291,7 @@ class Planner:
             stats = found_path.stats()
         elif cfg.planner in GRAPH_PLANNERS:
             k = cfg.waypoints if waypoints is None else waypoints
-            g_path, pick, stats = self._graph_search(s_enc, g_enc, start, goal, ctx, k,
+            g_path, pick, stats = self._graph_search(s_enc, g_enc, start, goal, ctx_img, k,
                                                      redraw=cfg.planner == "graph")
             path = torch.as_tensor(g_path.latents[pick], device=self.device)
             if cfg.planner == "graph-frames":
@@ -320,7 +321,7 @@ class Planner:
                           timings=_timings(t0, t_enc, t_search, t_dec, t_score))
 
     def _graph_search(self, s_enc: Encoding, g_enc: Encoding, start: np.ndarray,
-                      goal: np.ndarray, ctx: torch.Tensor | None, k: int, redraw: bool
+                      goal: np.ndarray, ctx_img: np.ndarray | None, k: int, redraw: bool
                       ) -> tuple[GraphPath, np.ndarray, dict[str, float | int]]:
         """The graph path and its picked waypoints, with the redraw check when it is on.
 
@@ -328,12 +329,19 @@ class Planner:
         are decoded with the start's z and each image compared with the frame it stands for
         (a node's recorded frame; the real start and goal at the ends). A node whose image
         fails is avoided and the search runs again; a failing start or goal image blames the
-        node next to it. The attempt with the fewest failing images is returned.
+        node next to it. The attempt with the fewest failing images is returned. With a
+        context image, nodes whose recorded object lies on its obstacles are avoided from the
+        start (:func:`vpa.plan.score.on_obstacles`).
         """
         assert self.graph is not None
         gcfg = self.config.graph
         retries = gcfg.redraw_retries if redraw else 0
         avoid = np.zeros(self.graph.num_nodes, dtype=bool) if retries else None
+        blocked = 0
+        if avoid is not None and ctx_img is not None:
+            avoid |= self._blocked_nodes(ctx_img)
+            blocked = int(avoid.sum())
+        ctx = None if ctx_img is None else to_tensor(ctx_img, self.device)
         best: tuple[int, GraphPath, np.ndarray] | None = None
         attempts = 0
         for _ in range(retries + 1):
@@ -353,7 +361,20 @@ class Planner:
         assert best is not None
         failures, g_path, pick = best
         return g_path, pick, {**g_path.stats(), "redraw_attempts": attempts,
-                              "redraw_failures": failures}
+                              "redraw_failures": failures, "blocked_nodes": blocked}
+
+    def _blocked_nodes(self, ctx_img: np.ndarray) -> np.ndarray:
+        """(N,) bool: the graph nodes whose recorded object lies on the context's obstacles
+        (kept per context image, since the planner replans in one scene)."""
+        assert self.graph is not None and self.graph.frames is not None
+        palette = scoring.PALETTES.get(self.domain)
+        if palette is None or not palette.obstacles:
+            return np.zeros(self.graph.num_nodes, dtype=bool)
+        key = np.ascontiguousarray(ctx_img).tobytes()
+        if key not in self._blocked:
+            self._blocked = {key: scoring.on_obstacles(self.graph.frames[self.graph.rows],
+                                                       ctx_img, palette)}
+        return self._blocked[key]
 
     def _redraw_failures(self, g_path: GraphPath, pick: np.ndarray, s_enc: Encoding,
                          start: np.ndarray, goal: np.ndarray, ctx: torch.Tensor | None

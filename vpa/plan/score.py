@@ -43,15 +43,19 @@ class Palette:
         objects: colour (RGB, or one grey level for 1-channel images) of each object kind.
         others: colours that are not objects (table, walls, obstacles).
         expected: objects a valid frame holds.
+        obstacles: those of ``others`` that a context image's obstacles have (the rope's);
+            objects must not lie on them.
     """
 
     objects: tuple[tuple[int, ...], ...]
     others: tuple[tuple[int, ...], ...]
     expected: int
+    obstacles: tuple[tuple[int, ...], ...] = ()
 
 
 _ROPE = Palette(objects=((rope.ROPE_LEVEL,),),
-                others=((rope.BACKGROUND_LEVEL,), (rope.OBSTACLE_LEVEL,)), expected=1)
+                others=((rope.BACKGROUND_LEVEL,), (rope.OBSTACLE_LEVEL,)), expected=1,
+                obstacles=((rope.OBSTACLE_LEVEL,),))
 PALETTES: dict[str, Palette] = {
     "two-block": Palette(objects=two_block.BLOCK_RGBS, others=(blocks.TABLE_RGB,), expected=2),
     "block-wall": Palette(objects=(block_wall.BLOCK_RGB,),
@@ -192,6 +196,49 @@ def redraw_checks(generated: np.ndarray, recorded: np.ndarray, palette: Palette 
     for i, (drawn, real) in enumerate(pairs):
         out[i] = all(cg == cr and abs(pg - pr) <= tolerance * pr
                      for (cg, pg), (cr, pr) in zip(drawn, real, strict=True))
+    return out
+
+
+OBSTACLE_ALLOWED_PX = 2
+OBSTACLE_ALLOWED_SHARE = 0.05
+"""An object may touch an obstacle by this many pixels, or this share of its own pixels (the
+rope's plausibility check allows the same, the obstacle eroded by one pixel)."""
+_MASK_BATCH = 2048
+
+
+def on_obstacles(frames: np.ndarray, context: np.ndarray, palette: Palette) -> np.ndarray:
+    """Whether the objects of each frame lie on the obstacles of a context image.
+
+    Used by the graph planner's redraw check on a C3IGAN's scene: a graph node is a frame
+    recorded among other obstacles, and one whose object lies on this scene's obstacles is a
+    state the scene does not allow.
+
+    Args:
+        frames: uint8 (F, H, W, C) (a memory-mapped array is read in chunks).
+        context: uint8 (H, W, C) the obstacles alone.
+        palette: the domain's colours; without ``obstacles`` nothing is on one.
+
+    Returns:
+        (F,) bool: more than ``max(OBSTACLE_ALLOWED_PX, OBSTACLE_ALLOWED_SHARE * object
+        pixels)`` object pixels on the obstacles (eroded by one pixel, so edges do not count).
+    """
+    out = np.zeros(len(frames), dtype=bool)
+    if not palette.obstacles:
+        return out
+    ctx = np.asarray(context)
+    if ctx.ndim == 2:
+        ctx = ctx[:, :, None]
+    kinds = [len(palette.objects) + palette.others.index(c) for c in palette.obstacles]
+    raw = np.isin(_labels(ctx[None], palette)[0], kinds).astype(np.uint8)
+    blocked = cv2.erode(raw, np.ones((3, 3), np.uint8)).astype(bool)  # (H, W)
+    if not blocked.any():
+        return out
+    n = len(palette.objects)
+    for lo in range(0, len(frames), _MASK_BATCH):
+        objects = _labels(np.asarray(frames[lo:lo + _MASK_BATCH]), palette) < n  # (B, H, W)
+        on = (objects & blocked).sum(axis=(1, 2))
+        out[lo:lo + len(on)] = on > np.maximum(OBSTACLE_ALLOWED_PX,
+                                               OBSTACLE_ALLOWED_SHARE * objects.sum(axis=(1, 2)))
     return out
 
 
