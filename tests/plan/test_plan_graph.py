@@ -277,9 +277,8 @@ def test_redraw_check_avoids_the_nodes_g_draws_wrong_and_keeps_the_best_attempt(
     calls = {"n": 0}
 
     def fake_checks(images, recorded, palette, *args, **kwargs):  # type: ignore[no-untyped-def]
-        calls["n"] += 1  # the first two attempts: every inner waypoint is drawn wrong
-        ok = np.ones(len(images), bool)
-        if calls["n"] <= 2:
+        ok = np.ones(len(images), bool)  # the first two attempts: inner waypoints drawn wrong
+        if len(seen) + calls["n"] <= 2:
             ok[1:-1] = False
         return ok
 

@@ -82,7 +82,9 @@ class GraphConfig:
         redraw_retries: the planner's redraw check (0: off). After each search the path is
             decoded and each waypoint image compared with the recorded frame it stands for
             (:func:`vpa.plan.score.redraw_checks`: as many objects of each colour, their
-            area within 30%); a node G does not draw as its frame is avoided (entering it
+            area within 30%), and with the real start (objects keep their size along a
+            plan: rigid blocks, the rope unless it folds); a node G does not draw so is
+            avoided (entering it
             costs ``FLAGGED_LINK_FACTOR`` times) and the search runs again, at most this
             many times, like a lazy collision check. The plan with the fewest bad waypoints
             is kept. Search only: the graph itself (its cache key) does not change.

@@ -327,7 +327,8 @@ class Planner:
 
         Redraw check (``graph.redraw_retries`` > 0, decoded plans only): the path's waypoints
         are decoded with the start's z and each image compared with the frame it stands for
-        (a node's recorded frame; the real start and goal at the ends). A node whose image
+        (a node's recorded frame; the real start and goal at the ends) and with the real
+        start (objects keep their size along a plan). A node whose image
         fails is avoided and the search runs again; a failing start or goal image blames the
         node next to it. The attempt with the fewest failing images is returned. With a
         context image, nodes whose recorded object lies on its obstacles are avoided from the
@@ -390,6 +391,10 @@ class Planner:
         palette = scoring.PALETTES.get(self.domain)
         ok = scoring.redraw_checks(images, np.stack([np.asarray(r).reshape(images.shape[1:])
                                                      for r in refs]), palette)
+        # objects keep their size along a plan (rigid blocks; the rope, unless it folds):
+        # each image also against the real start
+        ok &= scoring.redraw_checks(images, np.broadcast_to(
+            np.asarray(start).reshape(images.shape[1:]), images.shape), palette)
         blamed: list[int] = []
         for i in np.flatnonzero(~ok).tolist():
             p = int(pick[i])
