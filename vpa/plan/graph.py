@@ -12,7 +12,9 @@ and the edges are what the data shows to be one move apart:
 
 with Euclidean edge costs. The start and goal encodings are linked to their ``connect``
 nearest nodes; A* with the Euclidean heuristic (times ``relaxation``) finds the path, and the
-planner decodes it with G like any latent path. Why: a straight line between two encodings
+planner decodes it with G like any latent path. With ``redraw_retries`` the planner checks
+the decoded images against the nodes' recorded frames and searches again around the nodes G
+draws wrong (``search(avoid=...)``; :meth:`vpa.plan.planner.Planner` does the decoding). Why: a straight line between two encodings
 passes through latents no frame maps to, where G fades the block out, and it goes through the
 wall; the nodes of this graph are latents of real frames (which G, with recalibrated BatchNorm,
 reconstructs), and its edges join frames about as far apart as the data's own moves.
