@@ -14,10 +14,11 @@ with Euclidean edge costs. The start and goal encodings are linked to their ``co
 nearest nodes; A* with the Euclidean heuristic (times ``relaxation``) finds the path, and the
 planner decodes it with G like any latent path. With ``redraw_retries`` the planner checks
 the decoded images against the nodes' recorded frames and searches again around the nodes G
-draws wrong (``search(avoid=...)``; :meth:`vpa.plan.planner.Planner` does the decoding). Why: a straight line between two encodings
-passes through latents no frame maps to, where G fades the block out, and it goes through the
-wall; the nodes of this graph are latents of real frames (which G, with recalibrated BatchNorm,
-reconstructs), and its edges join frames about as far apart as the data's own moves.
+draws wrong (``search(avoid=...)``; :meth:`vpa.plan.planner.Planner` does the decoding).
+Why: a straight line between two encodings passes through latents no frame maps to, where G
+fades the block out, and it goes through the wall; the nodes of this graph are latents of
+real frames (which G, with recalibrated BatchNorm, reconstructs), and its edges join frames
+about as far apart as the data's own moves.
 Measured on the block-wall data (31.5k frames, small preset, recalibrated): the longest of
 the 444k edges joins block positions 0.073 apart (a recorded move: up to 0.071), none joins
 two states on either side of the wall, and every one of the suite's 20 paths goes around it
