@@ -9,9 +9,10 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from train_kit import debug_config, synthetic
+from train_kit import debug_config, record_into, synthetic
 
 from vpa.cli import main
+from vpa.data.build import build_index
 from vpa.data.index import file_sha256
 from vpa.errors import ModelError, SpecError, TrainError
 from vpa.models.common import ACTION
@@ -185,3 +186,18 @@ def test_classifier_draws_negatives_from_a_cigan_run(block_wall: Path, tmp_path:
     with pytest.raises(ModelError, match="no checkpoint"):
         train(debug_config("classifier", block_wall, tmp_path / "clf3",
                            cigan_model=str(tmp_path / "nothing")), progress=False)
+
+
+@pytest.mark.parametrize(("domain", "share", "context"),
+                         [("rope-static", 0.05, False), ("rope-moving", 0.12, True)])
+def test_rope_cigans_default_to_the_thin_rope_reconstruction_share(
+        domain: str, share: float, context: bool, tmp_path: Path) -> None:
+    data = tmp_path / domain
+    record_into(data, f"{domain}-random-poke", episodes=2, steps=2)
+    build_index(data)
+    run = train(debug_config("cigan", data, tmp_path / "run", epochs=1), progress=False)
+    cfg = config_of(run.run_dir)
+    assert (cfg.channels, cfg.z_dim, cfg.context, cfg.recon_fg_share) == (1, 0, context, share)
+    chosen = train(debug_config("cigan", data, tmp_path / "chosen", epochs=1,
+                                model_overrides={"recon_fg_share": 0.5}), progress=False)
+    assert config_of(chosen.run_dir).recon_fg_share == 0.5  # --set still wins

@@ -161,6 +161,12 @@ class CiganJob(Job):
         out = {"channels": self.data.channels, "context": self.data.context_varies}
         if self.data.channels == 1:
             out["z_dim"] = 0  # the paper drops z for the (one-channel) rope
+            # The balanced reconstruction term paints the thin rope ~3x its area at the
+            # block domains' share 0.5. Measured (session 7, small preset, 6k steps): the share
+            # at which G redraws the recorded frames at the rope's area, 0.05 for a CIGAN
+            # (74% of frames redrawn as a plausible rope, 0% at 0.5) and 0.12 for a C3IGAN
+            # (54%; at 0.05 a third of the rope's area). Moot without the term (recon_weight 0).
+            out["recon_fg_share"] = 0.12 if self.data.context_varies else 0.05
         return out
 
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
