@@ -158,7 +158,8 @@ class CiganJob(Job):
 
     def default_overrides(self) -> dict[str, Any]:
         # C3IGAN when the obstacles change between episodes (rope-moving, random walls).
-        out = {"channels": self.data.channels, "context": self.data.context_varies}
+        out: dict[str, Any] = {"channels": self.data.channels,
+                               "context": self.data.context_varies}
         if self.data.channels == 1:
             out["z_dim"] = 0  # the paper drops z for the (one-channel) rope
             # The balanced reconstruction term paints the thin rope ~3x its area at the
