@@ -17,6 +17,10 @@ the (real) start image.
 A plan's score is the mean over its transitions, so plans of different lengths compare; the
 best-scoring candidate is selected. Without a classifier c = 0 for every pair: the score is
 then 1 + 3f, the object check alone.
+
+The same palettes serve the graph planner's redraw check (ours, not in the paper):
+:func:`redraw_checks` compares a generated frame with the recorded frame it stands for, and
+:func:`on_obstacles` finds the recorded frames whose objects lie on a scene's obstacles.
 """
 
 from __future__ import annotations
