@@ -325,9 +325,9 @@ def test_redraw_check_avoids_nodes_whose_object_lies_on_the_scenes_obstacles(
                         dataclasses.replace(palette, obstacles=(palette.others[-1],)))
     seen = []
 
-    def fake_on(frames, ctx, pal):  # type: ignore[no-untyped-def]
-        seen.append(len(frames))
-        out = np.zeros(len(frames), bool)
+    def fake_on(frames, ctx, pal, rows):  # type: ignore[no-untyped-def]
+        seen.append(len(rows))
+        out = np.zeros(len(rows), bool)
         out[used] = True  # the plain path's nodes are "on an obstacle"
         return out
 

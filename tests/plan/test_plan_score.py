@@ -132,5 +132,7 @@ def test_on_obstacles_finds_the_frames_whose_rope_lies_on_this_scenes_obstacles(
     edge[rim[0][0], rim[0][1]] = 255
     flags = score.on_obstacles(np.stack([frame, on, edge]), context, palette)
     assert flags.tolist() == [False, True, False]
+    picked = score.on_obstacles(np.stack([frame, on, edge]), context, palette, rows=[1, 0])
+    assert picked.tolist() == [True, False]  # only the rows asked for, in their order
     assert not score.on_obstacles(on[None], np.zeros_like(context), palette).any()
     assert not score.on_obstacles(on[None], context, score.PALETTES["block-wall"]).any()

@@ -87,10 +87,10 @@ class GraphConfig:
             (:func:`vpa.plan.score.redraw_checks`: as many objects of each colour, their
             area within 30%), and with the real start (objects keep their size along a
             plan: rigid blocks, the rope unless it folds); a node G does not draw so is
-            avoided (entering it
-            costs ``FLAGGED_LINK_FACTOR`` times) and the search runs again, at most this
-            many times, like a lazy collision check. The plan with the fewest bad waypoints
-            is kept. Search only: the graph itself (its cache key) does not change.
+            avoided (entering it costs ``FLAGGED_LINK_FACTOR`` times) and the search runs
+            again, at most this many times, like a lazy collision check. The plan with the
+            fewest bad waypoints is kept. Search only: the graph itself (its cache key)
+            does not change.
     """
 
     neighbours: int = 10

@@ -373,8 +373,8 @@ class Planner:
             return np.zeros(self.graph.num_nodes, dtype=bool)
         key = np.ascontiguousarray(ctx_img).tobytes()
         if key not in self._blocked:
-            self._blocked = {key: scoring.on_obstacles(self.graph.frames[self.graph.rows],
-                                                       ctx_img, palette)}
+            self._blocked = {key: scoring.on_obstacles(self.graph.frames, ctx_img, palette,
+                                                       rows=self.graph.rows)}
         return self._blocked[key]
 
     def _redraw_failures(self, g_path: GraphPath, pick: np.ndarray, s_enc: Encoding,

@@ -210,7 +210,8 @@ rope's plausibility check allows the same, the obstacle eroded by one pixel)."""
 _MASK_BATCH = 2048
 
 
-def on_obstacles(frames: np.ndarray, context: np.ndarray, palette: Palette) -> np.ndarray:
+def on_obstacles(frames: np.ndarray, context: np.ndarray, palette: Palette,
+                 rows: np.ndarray | None = None) -> np.ndarray:
     """Whether the objects of each frame lie on the obstacles of a context image.
 
     Used by the graph planner's redraw check on a C3IGAN's scene: a graph node is a frame
@@ -218,15 +219,18 @@ def on_obstacles(frames: np.ndarray, context: np.ndarray, palette: Palette) -> n
     state the scene does not allow.
 
     Args:
-        frames: uint8 (F, H, W, C) (a memory-mapped array is read in chunks).
+        frames: uint8 (N, H, W, C), e.g. a dataset's memory-mapped frame cache (read in
+            chunks, never whole).
         context: uint8 (H, W, C) the obstacles alone.
         palette: the domain's colours; without ``obstacles`` nothing is on one.
+        rows: (F,) the frames to check (None: all of them).
 
     Returns:
         (F,) bool: more than ``max(OBSTACLE_ALLOWED_PX, OBSTACLE_ALLOWED_SHARE * object
         pixels)`` object pixels on the obstacles (eroded by one pixel, so edges do not count).
     """
-    out = np.zeros(len(frames), dtype=bool)
+    rows = np.arange(len(frames)) if rows is None else np.asarray(rows)
+    out = np.zeros(len(rows), dtype=bool)
     if not palette.obstacles:
         return out
     ctx = np.asarray(context)
@@ -238,8 +242,9 @@ def on_obstacles(frames: np.ndarray, context: np.ndarray, palette: Palette) -> n
     if not blocked.any():
         return out
     n = len(palette.objects)
-    for lo in range(0, len(frames), _MASK_BATCH):
-        objects = _labels(np.asarray(frames[lo:lo + _MASK_BATCH]), palette) < n  # (B, H, W)
+    for lo in range(0, len(rows), _MASK_BATCH):
+        chunk = np.asarray(frames[rows[lo:lo + _MASK_BATCH]])
+        objects = _labels(chunk, palette) < n  # (B, H, W)
         on = (objects & blocked).sum(axis=(1, 2))
         out[lo:lo + len(on)] = on > np.maximum(OBSTACLE_ALLOWED_PX,
                                                OBSTACLE_ALLOWED_SHARE * objects.sum(axis=(1, 2)))
