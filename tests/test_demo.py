@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from vpa.demo import DemoConfig, run_demo
 from vpa.errors import RunMismatchError, SpecError
 from vpa.evaluate.report import executions_folder
+from vpa.experiments.demo import DemoConfig, run_demo
 from vpa.log.dataset import list_episodes
 from vpa.log.reader import EpisodeReader
 

@@ -55,8 +55,8 @@ from vpa.data.loaders import (  # noqa: E402
     LabelledTriples,
     ObservationPairs,
     SortedBatchSampler,
-    images_to_float,
 )
+from vpa.images import to_tensor  # noqa: E402
 from vpa.log import EpisodeFacts, EpisodeReader, EpisodeWriter  # noqa: E402
 
 BATCH = 64
@@ -177,8 +177,8 @@ def bench_cold(folder: Path, repeat: int) -> dict[str, Any]:
             a = np.arange(len(frames) - 1)
             for start in range(0, len(a), BATCH):
                 idx = a[start : start + BATCH]
-                images_to_float(frames[idx])
-                images_to_float(frames[idx + 1])
+                to_tensor(frames[idx])
+                to_tensor(frames[idx + 1])
                 samples += len(idx)
         return samples
 
@@ -228,7 +228,7 @@ def bench_warm(folder: Path, repeat: int) -> dict[str, Any]:
             n = 0
             for idx in batches:
                 for r in rows:
-                    images_to_float(mem[r[idx]])
+                    to_tensor(mem[r[idx]])
                 n += len(idx)
             return n
 
@@ -299,9 +299,9 @@ def write_vga_bag(path: Path, storage: str, frames: int, encoding: str = "rgb8")
 def bench_rosbag(work: Path, frames: int, repeat: int) -> dict[str, Any]:
     from rosbags.highlevel import AnyReader
 
-    from vpa.data.preprocess import Preprocess
-    from vpa.data.rosbag import convert_rosbag
-    from vpa.data.spec import ConvertSpec, TopicsSpec
+    from vpa.ingest.convert_spec import ConvertSpec, TopicsSpec
+    from vpa.ingest.preprocess import Preprocess
+    from vpa.ingest.rosbag import convert_rosbag
 
     spec = ConvertSpec(
         topics=TopicsSpec(image="/camera/image_raw", action="/action"),

@@ -46,9 +46,9 @@ from vpa.log.schema import (  # noqa: E402
     schema_text,
 )
 from vpa.log.writer import EpisodeWriter  # noqa: E402
+from vpa.record.episode import episode_seeds, record_episode  # noqa: E402
 from vpa.record.policies import make_policy  # noqa: E402
 from vpa.record.recorder import record  # noqa: E402
-from vpa.record.session import episode_seeds, record_episode  # noqa: E402
 from vpa.record.spec import RecorderSpec, load_spec, parse_spec  # noqa: E402
 
 DOMAIN_STEPS = {"two-block": 20, "block-wall": 20, "rope-static": 20, "rope-moving": 20}

@@ -36,8 +36,8 @@ sys.path.insert(0, str(ROOT))
 from vpa.record.recorder import record  # noqa: E402
 from vpa.record.spec import load_spec  # noqa: E402
 from vpa.train import resolve  # noqa: E402
+from vpa.train.batches import TrainData, load_train_data  # noqa: E402
 from vpa.train.checkpoint import save  # noqa: E402
-from vpa.train.data import TrainData, load_train_data  # noqa: E402
 from vpa.train.jobs import Job, make_job  # noqa: E402
 
 MODELS = ("cigan", "inverse", "classifier", "classifier+cigan", "vae")

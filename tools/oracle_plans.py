@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from vpa.act.control import InverseController
-from vpa.act.models import Models
+from vpa.act.runs import Models
 from vpa.act.task import Task, make_task_env
 from vpa.errors import SimError, VpaError
 from vpa.evaluate.suites import load_suite, segment_crosses_box, wall_box

@@ -27,8 +27,8 @@ from vpa.models.cigan import CIGAN, foreground_l1
 from vpa.models.common import CONTEXT, NEXT_OBS, OBS
 from vpa.plan.graph import CACHE_DIR
 from vpa.train import checkpoint
+from vpa.train.batches import load_train_data
 from vpa.train.config import TrainConfig
-from vpa.train.data import load_train_data
 from vpa.train.jobs import CiganJob, make_job
 
 

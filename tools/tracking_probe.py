@@ -37,7 +37,7 @@ import numpy as np
 import torch
 
 from vpa.act.control import InverseController
-from vpa.act.models import Models
+from vpa.act.runs import Models
 from vpa.constants import TOPIC_PLAN_IMAGE
 from vpa.errors import VpaError
 from vpa.evaluate.executions import read_outcome

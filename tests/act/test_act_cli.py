@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 import pytest
-from plan_kit import Kit
+from support.plan_kit import Kit
 
 from vpa.act import sample_task
 from vpa.cli import main

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from plan_kit import Kit
+from support.plan_kit import Kit
 
 from vpa.act import ActConfig, ExecutionLog, Models, run_task, sample_task
 from vpa.act.control import CHOICE_NAME, InverseController
@@ -25,11 +25,11 @@ from vpa.constants import (
     TOPIC_TRACKER_IMAGE,
 )
 from vpa.errors import LogWriteError, ModelError, PlanError, SpecError
+from vpa.images import to_tensor
 from vpa.log import EpisodeReader
 from vpa.models.registry import make_model
-from vpa.plan.images import to_tensor
 from vpa.sim import make_env
-from vpa.train.data import CHOICE_COLUMN
+from vpa.train.batches import CHOICE_COLUMN
 
 FAST = {"encode": {"restarts": 2, "steps": 2}}
 

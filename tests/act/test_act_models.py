@@ -6,10 +6,10 @@ import shutil
 from pathlib import Path
 
 import pytest
-from plan_kit import Kit, one_thread
+from support.plan_kit import Kit, one_thread
 
 from vpa.act import Models
-from vpa.act.models import run_provenance, tracker_defaults
+from vpa.act.runs import run_provenance, tracker_defaults
 from vpa.cli import main
 from vpa.log import EpisodeReader
 from vpa.log.dataset import list_episodes

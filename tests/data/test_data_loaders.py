@@ -17,11 +17,10 @@ from vpa.data.loaders import (
     ObservationPairs,
     SortedBatchSampler,
     StartGoalPairs,
-    float_to_images,
-    images_to_float,
     make_dataloader,
 )
 from vpa.errors import DatasetError
+from vpa.images import to_tensor, to_uint8
 
 
 @pytest.fixture
@@ -44,12 +43,12 @@ def as_float(img: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(img).permute(2, 0, 1).float() / 127.5 - 1.0
 
 
-def test_images_to_float_and_back() -> None:
+def test_to_tensor_and_back() -> None:
     x = np.arange(2 * 4 * 4 * 3, dtype=np.uint8).reshape(2, 4, 4, 3) * 2
-    f = images_to_float(x)
+    f = to_tensor(x)
     assert f.shape == (2, 3, 4, 4) and f.dtype == torch.float32 and f.is_contiguous()
-    assert images_to_float(np.array([[[[0]], [[255]]]], np.uint8)).flatten().tolist() == [-1, 1]
-    np.testing.assert_array_equal(float_to_images(f), x)
+    assert to_tensor(np.array([[[[0]], [[255]]]], np.uint8)).flatten().tolist() == [-1, 1]
+    np.testing.assert_array_equal(to_uint8(f), x)
 
 
 @pytest.mark.parametrize("k", [1, 2])
@@ -143,8 +142,8 @@ def test_start_goal_pairs(index: DatasetIndex) -> None:
     eid = str(index.column("episode_id", "episodes")[1])
     given = StartGoalPairs(index, pairs=[(eid, 0, 4)])
     g = given[0]
-    torch.testing.assert_close(g["start"], images_to_float(index.frames[[offsets[1]]])[0])
-    torch.testing.assert_close(g["goal"], images_to_float(index.frames[[offsets[1] + 4]])[0])
+    torch.testing.assert_close(g["start"], to_tensor(index.frames[[offsets[1]]])[0])
+    torch.testing.assert_close(g["goal"], to_tensor(index.frames[[offsets[1] + 4]])[0])
     with pytest.raises(DatasetError, match="has no step 9"):
         StartGoalPairs(index, pairs=[(eid, 0, 9)])
     with pytest.raises(DatasetError, match="no episode 'nope'"):
@@ -174,7 +173,7 @@ def test_uint8_batches_for_gpu_conversion(index: DatasetIndex) -> None:
     b = ds.get_batch(np.arange(4))
     assert b["o"].dtype == torch.uint8 and b["o"].shape == (4, 64, 64, 3)
     ref = LabelledTriples(index, split=None).get_batch(np.arange(4))
-    torch.testing.assert_close(images_to_float(b["o"]), ref["o"])
+    torch.testing.assert_close(to_tensor(b["o"]), ref["o"])
 
 
 @pytest.mark.parametrize("workers", [0, 2])

@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 import pytest
-from evalkit import TEST_ACT
+from support.evalkit import TEST_ACT
 
 from vpa.cli import main
 from vpa.errors import SpecError

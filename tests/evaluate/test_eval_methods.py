@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from vpa.act.batch_rl import PAPER_VARIANTS, BatchRLVariant
+from vpa.baselines.batch_rl import PAPER_VARIANTS, BatchRLVariant
 from vpa.errors import SpecError
 from vpa.evaluate.methods import outcome_label, parse_methods, split_methods, title
 

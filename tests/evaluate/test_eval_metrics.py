@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from evalkit import write_execution
+from support.evalkit import write_execution
 
 from vpa.evaluate.executions import read_outcome, read_outcomes
 from vpa.evaluate.metrics import best_candidates, binomial_std, bootstrap_ci, rows_of, summarize

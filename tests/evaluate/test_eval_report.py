@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 import pytest
-from evalkit import write_execution
+from support.evalkit import write_execution
 
 from vpa.cli import main
 from vpa.errors import DatasetError

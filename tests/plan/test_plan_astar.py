@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from plan_kit import DOMAIN, Kit, scene_images
+from support.plan_kit import DOMAIN, Kit, scene_images
 
 from vpa.errors import PlanError
 from vpa.models.cigan import CIGAN

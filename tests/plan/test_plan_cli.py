@@ -7,13 +7,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from plan_kit import Kit
+from support.plan_kit import Kit
 
 from vpa.cli import main
 from vpa.constants import TOPIC_GOAL_IMAGE, TOPIC_IMAGE, TOPIC_PLAN_IMAGE
 from vpa.log import EpisodeReader
-from vpa.plan.episode import read_plan_file
-from vpa.plan.images import load_image_source
+from vpa.plan.plan_log import read_plan_file
+from vpa.plan.start_goal import load_image_source
 
 
 def _episode(kit: Kit, n: int) -> Path:

@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from plan_kit import Kit, scene_images
+from support.plan_kit import Kit, scene_images
 
 from vpa.errors import PlanError
+from vpa.images import to_uint8
 from vpa.models.registry import make_model
 from vpa.plan.encode import EncodeConfig, encode
-from vpa.plan.images import to_uint8
 
 
 def test_encoding_never_does_worse_than_the_posterior(kit: Kit) -> None:

@@ -8,7 +8,7 @@ import itertools
 import numpy as np
 import pytest
 import torch
-from plan_kit import DOMAIN, Kit, scene_images
+from support.plan_kit import DOMAIN, Kit, scene_images
 
 from vpa.data.index import DatasetIndex
 from vpa.errors import PlanError, SpecError

@@ -11,7 +11,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-from record_helpers import tiny_spec_text
+from support.record_kit import tiny_spec_text
 
 from vpa.record.spec import RecorderSpec, parse_spec
 

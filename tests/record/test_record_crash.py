@@ -22,8 +22,8 @@ from vpa.errors import LogReadError, LogWriteError
 from vpa.log.dataset import list_episodes, list_partials
 from vpa.log.reader import EpisodeReader
 from vpa.log.recover import recover
+from vpa.record.episode import parse_episode_id, record_episode
 from vpa.record.policies import make_policy
-from vpa.record.session import parse_episode_id, record_episode
 from vpa.record.spec import check_env, load_spec
 
 TRIALS = 24

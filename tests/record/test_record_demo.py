@@ -9,7 +9,7 @@ from pathlib import Path
 
 from vpa.log.dataset import list_episodes
 from vpa.log.reader import EpisodeReader
-from vpa.record.demo import DEMO_FOLDER, demo_dataset, demo_spec
+from vpa.record.demo_dataset import DEMO_FOLDER, demo_dataset, demo_spec
 
 
 def test_demo_records_both_streams_then_reuses_them(tmp_path: Path) -> None:

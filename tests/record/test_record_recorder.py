@@ -13,7 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-from record_helpers import content, our_stderr, run_vpa
+from support.record_kit import content, our_stderr, run_vpa
 
 from vpa.log.dataset import list_episodes, list_partials
 from vpa.log.reader import EpisodeReader

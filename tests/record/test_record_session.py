@@ -9,15 +9,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from record_helpers import content
+from support.record_kit import content
 
 from vpa.constants import TOPIC_ACTION, TOPIC_CONTEXT, TOPIC_EVENT, TOPIC_IMAGE, TOPIC_STATE
 from vpa.log.dataset import list_episodes, list_partials
 from vpa.log.reader import EpisodeReader
 from vpa.log.recover import recover
-from vpa.record.policies import make_policy
-from vpa.record.recorder import record
-from vpa.record.session import (
+from vpa.record.episode import (
     Stopped,
     episode_id,
     episode_seeds,
@@ -26,6 +24,8 @@ from vpa.record.session import (
     parse_episode_id,
     record_episode,
 )
+from vpa.record.policies import make_policy
+from vpa.record.recorder import record
 from vpa.record.spec import RecorderSpec, check_env
 from vpa.sim import ENV_NAMES, make_env
 
@@ -178,7 +178,7 @@ def test_a_publish_between_the_two_looks_still_counts_as_taken(
     # we look at one of the two names: the claim test must still see the episode as taken
     # (CI race with two recorders into one folder).
     from vpa.log.container import publish
-    from vpa.record import session
+    from vpa.record import episode as session
 
     final = tmp_path / "block-wall-labelled-s0-e00001.mcap"
     partial = tmp_path / (final.name + ".partial")

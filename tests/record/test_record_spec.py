@@ -7,7 +7,7 @@ import re
 from pathlib import Path
 
 import pytest
-from record_helpers import tiny_spec_text
+from support.record_kit import tiny_spec_text
 
 from vpa.errors import SpecError
 from vpa.log.metadata import sha256_text

@@ -1,4 +1,4 @@
-"""Replay fixtures (the helpers live in ``replay_helpers.py``)."""
+"""Replay fixtures (the helpers live in ``support/replay_kit.py``)."""
 
 from __future__ import annotations
 

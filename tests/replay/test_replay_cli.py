@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 import pytest
-from replay_helpers import read_rrd, write_execution
+from support.replay_kit import read_rrd, write_execution
 
 from vpa.cli import main
 from vpa.replay import recording

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from replay_helpers import (
+from support.replay_kit import (
     STEP_NS,
     T0_NS,
     frame,

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from replay_helpers import distance_at, frame, read_rrd, write_execution
+from support.replay_kit import distance_at, frame, read_rrd, write_execution
 
 from vpa.constants import STREAM_EXECUTION, TOPIC_PLAN_IMAGE
 from vpa.log import EpisodeFacts, EpisodeWriter

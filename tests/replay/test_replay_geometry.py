@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rerun as rr
-from replay_helpers import frame, read_rrd
+from support.replay_kit import frame, read_rrd
 
 from vpa.log.schema import encode_png
 from vpa.replay.geometry import ActionFrame, make_arrows, pixel_map

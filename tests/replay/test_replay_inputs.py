@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 from mcap.writer import Writer
-from replay_helpers import read_rrd, write_execution
+from support.replay_kit import read_rrd, write_execution
 
 from vpa.constants import META_EPISODE, META_STATUS
 from vpa.errors import ReplayError

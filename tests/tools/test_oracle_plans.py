@@ -5,7 +5,7 @@ from __future__ import annotations
 import itertools
 
 import numpy as np
-from toolkit import ROOT, load_tool
+from support.tool_kit import ROOT, load_tool
 
 from vpa.act.task import make_task_env
 from vpa.evaluate.suites import load_suite, segment_crosses_box, wall_box

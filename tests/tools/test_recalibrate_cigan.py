@@ -3,15 +3,12 @@
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import pytest
 import torch
-from toolkit import ROOT, load_tool
-
-sys.path.insert(0, str(ROOT / "tests" / "plan"))  # plan_kit
-from plan_kit import one_thread, trained_models
+from support.plan_kit import one_thread, trained_models
+from support.tool_kit import load_tool
 
 from vpa.train.checkpoint import load_model
 

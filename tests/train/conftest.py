@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from train_kit import debug_config, record_into, synthetic  # noqa: F401
+from support.train_kit import debug_config, record_into, synthetic  # noqa: F401
 
 from vpa.data.build import build_index
 

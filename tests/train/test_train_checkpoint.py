@@ -8,12 +8,12 @@ from typing import Any
 
 import pytest
 import torch
-from train_kit import debug_config
+from support.train_kit import debug_config
 
 from vpa.errors import ModelError
 from vpa.models.common import NEXT_OBS, OBS
+from vpa.train.batches import load_train_data
 from vpa.train.checkpoint import CKPT_DIR, LAST, load, load_model, save
-from vpa.train.data import load_train_data
 from vpa.train.jobs import make_job
 
 MODELS = ("cigan", "inverse", "classifier", "vae")

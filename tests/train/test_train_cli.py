@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from train_kit import debug_config, record_into, synthetic
+from support.train_kit import debug_config, record_into, synthetic
 
 from vpa.cli import main
 from vpa.data.build import build_index

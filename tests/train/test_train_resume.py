@@ -10,7 +10,7 @@ import cv2
 import pyarrow.parquet as pq
 import pytest
 import torch
-from train_kit import debug_config, record_into
+from support.train_kit import debug_config, record_into
 
 from vpa import __version__
 from vpa.data.index import DatasetIndex

@@ -13,11 +13,11 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
-from train_kit import debug_config
+from support.train_kit import debug_config
 
 from vpa.errors import SpecError
+from vpa.train.batches import load_train_data
 from vpa.train.checkpoint import save
-from vpa.train.data import load_train_data
 from vpa.train.jobs import Job, make_job
 
 STEPS = 12

@@ -9,11 +9,11 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
-from train_kit import debug_config
+from support.train_kit import debug_config
 
 from vpa.errors import SpecError, TrainError
 from vpa.sim.registry import make_env
-from vpa.train.data import load_train_data
+from vpa.train.batches import load_train_data
 from vpa.train.jobs import make_job
 from vpa.train.symmetries import apply_d4, layout_problem, transform, xy_pairs
 

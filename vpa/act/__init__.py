@@ -6,9 +6,9 @@ inverse-only baseline, tasks, models, and the execution log every run writes.
     result = run_task(task, models, ActConfig(method="vpa"), "runs/exec")
 """
 
+from vpa.act.execution_log import ExecutionLog
 from vpa.act.loop import ActConfig, ExecutionResult, run_task
-from vpa.act.models import Models
-from vpa.act.record import ExecutionLog
+from vpa.act.runs import Models
 from vpa.act.task import Task, make_task_env, sample_task
 
 __all__ = ["ActConfig", "ExecutionLog", "ExecutionResult", "Models", "Task", "make_task_env",

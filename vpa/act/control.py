@@ -4,7 +4,7 @@ The inverse model predicts the continuous action parts (and, for two-block, a di
 choice: which block). :class:`InverseController` assembles them into the environment's action
 vector in ``env.action_names`` order: the choice column (``block``) takes the predicted index,
 the other columns take the continuous outputs in order (``dx_m``, ``dy_m``), as the trainer
-split them (:data:`vpa.train.data.CHOICE_COLUMN` is ``action_`` + :data:`CHOICE_NAME`).
+split them (:data:`vpa.train.batches.CHOICE_COLUMN` is ``action_`` + :data:`CHOICE_NAME`).
 """
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ import numpy as np
 import torch
 
 from vpa.errors import ModelError
+from vpa.images import to_tensor
 from vpa.models.inverse import InverseModel
-from vpa.plan.images import to_tensor
 
 CHOICE_NAME = "block"
 

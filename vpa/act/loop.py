@@ -36,8 +36,8 @@ from typing import Any
 import numpy as np
 
 from vpa.act.control import InverseController
-from vpa.act.models import Models
-from vpa.act.record import ExecutionLog
+from vpa.act.execution_log import ExecutionLog
+from vpa.act.runs import Models
 from vpa.act.task import Task, make_task_env
 from vpa.config import known_fields
 from vpa.errors import ModelError, PlanError, SpecError

@@ -73,7 +73,7 @@ def _tasks(args: argparse.Namespace) -> tuple[list[Any], Any]:
     from vpa.errors import PlanError, SpecError
 
     if args.plan is not None:
-        from vpa.plan.episode import read_plan_file
+        from vpa.plan.plan_log import read_plan_file
 
         pf = read_plan_file(args.plan)
         if pf.facts.domain and pf.facts.domain != args.domain:
@@ -106,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     from vpa.act.loop import ActConfig, run_task
-    from vpa.act.models import Models, parse_model_arg, tracker_defaults
+    from vpa.act.runs import Models, parse_model_arg, tracker_defaults
     from vpa.errors import ModelError
 
     if args.threads:

@@ -19,16 +19,16 @@ from typing import Any
 
 from tqdm import tqdm
 
-from vpa.data.convert import ConvertReport
-from vpa.data.spec import ConvertSpec
 from vpa.errors import ConvertError
+from vpa.ingest.convert import ConvertReport
+from vpa.ingest.convert_spec import ConvertSpec
 
 NAME = "convert"
 HELP = "Import ROS1/ROS2 bags or videos (file or camera) as episodes of a dataset folder."
 
 
 def _common(p: argparse.ArgumentParser, out_required: bool = True) -> None:
-    p.add_argument("--spec", type=Path, help="conversion spec (TOML); see vpa.data.spec")
+    p.add_argument("--spec", type=Path, help="conversion spec (TOML); see vpa.ingest.convert_spec")
     p.add_argument("--out", type=Path, required=out_required,
                    help="dataset folder (created if missing)")
     p.add_argument("--domain", help="domain of the episodes (overrides the spec)")
@@ -110,7 +110,7 @@ def _summary(report: ConvertReport) -> str:
 def run(args: argparse.Namespace) -> int:
     """Exit 0 when the conversion completed."""
     if args.kind == "rosbag" and args.list_topics:
-        from vpa.data.rosbag import bag_topics
+        from vpa.ingest.rosbag import bag_topics
 
         listing = {str(b): bag_topics(b) for b in args.bags}
         if args.json:
@@ -127,12 +127,12 @@ def run(args: argparse.Namespace) -> int:
     unit = "msg" if args.kind == "rosbag" else "frame"
     with tqdm(unit=unit, disable=None, file=sys.stderr, leave=False) as bar:
         if args.kind == "rosbag":
-            from vpa.data.rosbag import convert_rosbag
+            from vpa.ingest.rosbag import convert_rosbag
 
             report = convert_rosbag(args.bags, spec, args.out, progress=bar.update,
                                     workers=args.workers)
         else:
-            from vpa.data.video import convert_video, parse_source
+            from vpa.ingest.video import convert_video, parse_source
 
             report = convert_video(parse_source(args.source), spec, args.out,
                                    progress=bar.update)

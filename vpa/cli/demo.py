@@ -1,7 +1,7 @@
 """``vpa demo``: block-wall end to end — record, train small models, evaluate VPA against the
 inverse-only baseline, print the table, save the report and a replay of a few executions.
 
-The work lives in :mod:`vpa.demo`; a second run reuses every stage that is already done.
+The work lives in :mod:`vpa.experiments.demo`; a second run reuses every stage that is already done.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ HELP = ("the main job: block-wall recorded, small models trained, VPA vs inverse
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``vpa demo``."""
-    from vpa.demo import DemoConfig
+    from vpa.experiments.demo import DemoConfig
 
     d = DemoConfig()
     parser.add_argument("--dataset", default=d.dataset, help=f"dataset folder ({d.dataset})")
@@ -31,15 +31,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the demo; print its table and where everything is."""
-    from vpa.demo import DemoConfig, run_demo
     from vpa.errors import SpecError
+    from vpa.experiments.demo import DemoConfig, run_demo
 
     if args.tasks < 1:
         raise SpecError(f"--tasks {args.tasks}: must be >= 1")
     cfg = DemoConfig(dataset=args.dataset, runs=args.runs, tasks=args.tasks,
                      threads=args.threads)
     if args.record_only:
-        from vpa.record.demo import demo_dataset
+        from vpa.record.demo_dataset import demo_dataset
 
         summary = demo_dataset(cfg.dataset, labelled=cfg.labelled,
                                observation=cfg.observation, steps=20, workers=2)

@@ -129,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
         raise SpecError("vpa eval needs SUITE, --methods and --out (or --make-suite KIND); "
                         "e.g. vpa eval block-wall --methods vpa,inverse-only --model "
                         "runs/cigan,runs/inverse --out runs/eval-bw")
-    from vpa.act.models import parse_model_arg
+    from vpa.act.runs import parse_model_arg
     from vpa.evaluate.run import EvalConfig, evaluate
 
     cigan, inverse, classifier = parse_model_arg(args.model, args.cigan, args.inverse,

@@ -27,7 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Exit 0 when the export was written."""
-    from vpa.data.lerobot import export_lerobot
+    from vpa.export.lerobot import export_lerobot
 
     report = export_lerobot(args.dataset, args.out, fps=args.fps, task=args.task or None,
                             streams=args.streams)

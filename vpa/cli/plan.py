@@ -1,7 +1,7 @@
 """``vpa plan --model RUN --start IMG|EPISODE[:STEP] --goal ... --out plan.mcap``.
 
 Imagines a plan and writes it as a plan file (an execution-stream episode, see
-:mod:`vpa.plan.episode`) to review with ``vpa replay plan.mcap`` before anything moves, then
+:mod:`vpa.plan.plan_log`) to review with ``vpa replay plan.mcap`` before anything moves, then
 to execute with ``vpa act --plan plan.mcap``.
 """
 
@@ -84,11 +84,11 @@ def run(args: argparse.Namespace) -> int:
     """Run ``vpa plan``."""
     import torch
 
-    from vpa.act.models import Models, parse_model_arg, run_provenance
+    from vpa.act.runs import Models, parse_model_arg, run_provenance
     from vpa.errors import ModelError, PlanError
-    from vpa.plan.episode import write_plan_file
-    from vpa.plan.images import load_image_source
+    from vpa.plan.plan_log import write_plan_file
     from vpa.plan.planner import GRAPH_PLANNERS, PlanConfig, Planner
+    from vpa.plan.start_goal import load_image_source
 
     if args.threads:
         torch.set_num_threads(args.threads)

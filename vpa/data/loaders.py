@@ -12,7 +12,7 @@ Every dataset is a map-style ``torch.utils.data.Dataset`` whose items are dicts 
 builds a whole batch with one fancy-index of the memory-mapped cache per image key and one
 uint8 → float conversion, which is what makes loading fast; :class:`BatchLoader` and
 :func:`make_dataloader` feed it sorted index batches. ``as_uint8=True`` keeps images as uint8
-(B, H, W, C) so they can be converted on the GPU with :func:`images_to_float`.
+(B, H, W, C) so they can be converted on the GPU with :func:`vpa.images.to_tensor`.
 """
 
 from __future__ import annotations
@@ -28,28 +28,9 @@ from torch.utils.data import DataLoader, Dataset, Sampler
 from vpa.constants import STREAM_LABELLED
 from vpa.data.index import DatasetIndex
 from vpa.errors import DatasetError
+from vpa.images import to_tensor
 
 Batch = dict[str, torch.Tensor]
-
-
-def images_to_float(images: torch.Tensor | np.ndarray) -> torch.Tensor:
-    """uint8 (B, H, W, C) → float32 (B, C, H, W) in [-1, 1] (0 → -1, 255 → 1).
-
-    Runs on the tensor's device, so a uint8 batch moved to the GPU converts there.
-    """
-    x = torch.from_numpy(np.ascontiguousarray(images)) if isinstance(images, np.ndarray) \
-        else images
-    # Reorder as uint8 first (a quarter of the bytes), then convert contiguously: ~3x faster
-    # than converting through the permuted view.
-    nchw = x.permute(0, 3, 1, 2).contiguous()  # (B, C, H, W) uint8
-    return nchw.to(torch.float32).mul_(2.0 / 255.0).sub_(1.0)
-
-
-def float_to_images(x: torch.Tensor) -> np.ndarray:
-    """float (B, C, H, W) in [-1, 1] → uint8 (B, H, W, C) (the inverse of
-    :func:`images_to_float`, rounding)."""
-    y = ((x.detach().float().clamp(-1, 1) + 1.0) * 127.5).round().to(torch.uint8)
-    return y.permute(0, 2, 3, 1).cpu().numpy()
 
 
 def _open_index(index: DatasetIndex | str | Path) -> DatasetIndex:
@@ -163,7 +144,7 @@ class IndexDataset(Dataset[Batch]):
         return out
 
     def _images(self, x: np.ndarray) -> torch.Tensor:
-        return torch.from_numpy(x) if self.as_uint8 else images_to_float(x)
+        return torch.from_numpy(x) if self.as_uint8 else to_tensor(x)
 
 
 class ObservationPairs(IndexDataset):

@@ -9,7 +9,7 @@
 Modules: :mod:`~vpa.evaluate.suites` (seeded task files), :mod:`~vpa.evaluate.methods`
 (method names, table rows), :mod:`~vpa.evaluate.run` (running a suite, resumable),
 :mod:`~vpa.evaluate.executions` (episodes → outcomes), :mod:`~vpa.evaluate.metrics`,
-:mod:`~vpa.evaluate.plausibility` (rope plan checks), :mod:`~vpa.evaluate.report` (tables,
+:mod:`~vpa.plan.checks` (rope plan checks), :mod:`~vpa.evaluate.report` (tables,
 Markdown, JSON), :mod:`~vpa.evaluate.figure` (PNG), :mod:`~vpa.evaluate.paper` (the paper's
 numbers).
 """

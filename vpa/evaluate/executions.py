@@ -28,10 +28,10 @@ import numpy as np
 from vpa.constants import STREAM_EXECUTION, TOPIC_PLAN_IMAGE
 from vpa.errors import LogReadError
 from vpa.evaluate.methods import outcome_label
-from vpa.evaluate.plausibility import PlausibilityConfig, check_plan
 from vpa.log.dataset import list_episodes, list_partials
 from vpa.log.reader import EpisodeReader
 from vpa.log.schema import decode_image_msg, decode_png
+from vpa.plan.checks import PlausibilityConfig, check_plan
 
 EVENT_DONE = "done"
 EVENT_REPLAN = "replan"

@@ -12,7 +12,7 @@ Methods ``vpa eval --methods`` accepts (comma-separated; a batch-RL name keeps i
   (``vpa+graph``, ``vpa+graph+final``, ``vpa+astar:hand``; planners in
   :data:`vpa.plan.planner.PLANNERS`; ``graph`` and ``graph-frames`` are ours);
 - ``inverse-only``: the inverse model on the goal image, no plan (the paper's baseline);
-- ``batch-rl:STATE,REWARD,COUNT``: fitted Q-iteration (:mod:`vpa.act.batch_rl`), e.g.
+- ``batch-rl:STATE,REWARD,COUNT``: fitted Q-iteration (:mod:`vpa.baselines.batch_rl`), e.g.
   ``batch-rl:positions,real-r,2k``; ``batch-rl`` alone is the six rows of Table I.
 
 A row's label is read back from each episode (:func:`outcome_label`): the logged method, the
@@ -91,7 +91,7 @@ def parse_method(text: str) -> list[Method]:
     Raises:
         SpecError: an unknown name, or a malformed batch-RL variant.
     """
-    from vpa.act.batch_rl import PAPER_VARIANTS, BatchRLVariant
+    from vpa.baselines.batch_rl import PAPER_VARIANTS, BatchRLVariant
     from vpa.plan.planner import PLANNERS
 
     name = text.strip()
@@ -173,7 +173,7 @@ def outcome_label(method: str, select: str, planner: str, domain: str,
 
 def title(label: str) -> str:
     """A readable name of a row label."""
-    from vpa.act.batch_rl import BatchRLVariant
+    from vpa.baselines.batch_rl import BatchRLVariant
 
     if label.startswith(f"{BATCH_RL}:"):
         try:

@@ -13,7 +13,7 @@ Definitions (every number of a report comes from these):
   index:K``), the one with the smallest final distance (ties: the smallest K) — the paper's
   "single best hand-selected plan"; all candidates stay in the log, the chosen K is listed.
 - **plausible** (rope): the first plan passes the image checks of
-  :mod:`vpa.evaluate.plausibility`; **success of plausible**: success rate among the tasks
+  :mod:`vpa.plan.checks`; **success of plausible**: success rate among the tasks
   whose plan is plausible (the paper's "from the visually correct plans ... 20 %").
 """
 

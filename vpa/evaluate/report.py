@@ -192,7 +192,7 @@ class Report:
 def _requested(label: str) -> int:
     if not label.startswith(f"{BATCH_RL}:"):
         return 0
-    from vpa.act.batch_rl import BatchRLVariant
+    from vpa.baselines.batch_rl import BatchRLVariant
     from vpa.errors import SpecError
 
     try:
@@ -250,7 +250,7 @@ def _suite_markdown(t: SuiteTable) -> list[str]:
                          f"{_pct(r.plausible_rate)} ({r.plausible}) | "
                          f"{_pct(r.success_of_plausible)} ({r.successes_of_plausible}) |{extra}")
         lines += ["", "Plausible: the first plan's images keep the rope in one piece, off the "
-                  "obstacles and at its length (`vpa.evaluate.plausibility`).", ""]
+                  "obstacles and at its length (`vpa.plan.checks`).", ""]
     ran = t.ran_with()
     if ran:
         keys = [k for k in RAN_WITH if any(k in v for v in ran.values())]

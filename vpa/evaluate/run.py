@@ -36,8 +36,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from vpa.act.batch_rl import method_slug
 from vpa.act.task import Task
+from vpa.baselines.batch_rl import method_slug
 from vpa.config import known_fields
 from vpa.errors import SpecError
 from vpa.evaluate.executions import read_outcome
@@ -289,14 +289,14 @@ class _Runner:
         self.model_defaults: dict[str, Any] = {}
 
     def models(self) -> Any:
-        from vpa.act.models import Models
+        from vpa.act.runs import Models
 
         if self._models is None:
             self._models = Models.load(self.cfg.cigan or None, self.cfg.inverse,
                                        self.cfg.classifier or None, device=self.cfg.device,
                                        goal_inverse=self.cfg.goal_inverse or None)
             self._models.check_domain(self.domain)
-            from vpa.act.models import tracker_defaults
+            from vpa.act.runs import tracker_defaults
 
             self.model_defaults = tracker_defaults(self._models, self.cfg.act)
         return self._models
@@ -316,7 +316,7 @@ class _Runner:
         return n
 
     def data(self, method: Method) -> Any:
-        from vpa.act.batch_rl import BatchRLVariant, load_labelled
+        from vpa.baselines.batch_rl import BatchRLVariant, load_labelled
 
         if method.name not in self._data:
             variant = BatchRLVariant.parse(method.name)
@@ -326,8 +326,8 @@ class _Runner:
         return self._data[method.name]
 
     def run(self, job: Job) -> Any:
-        from vpa.act.batch_rl import FQIConfig, run_batch_rl
         from vpa.act.loop import run_task
+        from vpa.baselines.batch_rl import FQIConfig, run_batch_rl
 
         extra = {"evaluation": {"method": job.method.name, "candidate": job.candidate,
                                 "suite": job.task.suite}}

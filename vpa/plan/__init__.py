@@ -7,7 +7,7 @@
 Modules: :mod:`~vpa.plan.encode` (optimisation through G), :mod:`~vpa.plan.interpolate`,
 :mod:`~vpa.plan.astar` (latent A*), :mod:`~vpa.plan.decode` (latent path → images),
 :mod:`~vpa.plan.score` (autoselection), :mod:`~vpa.plan.planner` (all of it),
-:mod:`~vpa.plan.episode` (a plan as a log), :mod:`~vpa.plan.images` (image sources).
+:mod:`~vpa.plan.plan_log` (a plan as a log), :mod:`~vpa.plan.start_goal` (start and goal images).
 """
 
 from vpa.plan.astar import AStarConfig

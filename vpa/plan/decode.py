@@ -16,8 +16,8 @@ import torch
 from torch import Tensor
 
 from vpa.errors import PlanError
+from vpa.images import to_tensor, to_uint8
 from vpa.models.cigan import CIGAN
-from vpa.plan.images import to_tensor, to_uint8
 
 
 def generate_pairs(model: CIGAN, s: Tensor, s2: Tensor, z: Tensor, context: Tensor | None,

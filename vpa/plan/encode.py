@@ -24,8 +24,8 @@ import torch
 from torch import Tensor, nn
 
 from vpa.errors import PlanError
+from vpa.images import to_tensor, to_uint8
 from vpa.models.cigan import CIGAN, foreground_l1
-from vpa.plan.images import to_tensor, to_uint8
 
 ENCODE_INITS = ("q", "prior")
 

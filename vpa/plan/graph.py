@@ -45,8 +45,8 @@ import numpy as np
 import torch
 
 from vpa.data.index import DatasetIndex, file_sha256
-from vpa.data.loaders import images_to_float
 from vpa.errors import PlanError
+from vpa.images import to_tensor
 from vpa.models.cigan import CIGAN
 
 ENCODE_BATCH = 512
@@ -423,7 +423,7 @@ def encode_frames(cigan: CIGAN, frames: np.ndarray, rows: np.ndarray) -> np.ndar
     with torch.no_grad():
         for lo in range(0, len(rows), ENCODE_BATCH):
             batch = np.ascontiguousarray(frames[rows[lo:lo + ENCODE_BATCH]])
-            out.append(cigan.encode_q(images_to_float(batch).to(device)).cpu().numpy())
+            out.append(cigan.encode_q(to_tensor(batch, device)).cpu().numpy())
     cigan.train(was_training)
     return np.concatenate(out).astype(np.float32)
 

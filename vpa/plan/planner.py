@@ -25,6 +25,7 @@ import torch
 
 from vpa.config import known_fields
 from vpa.errors import PlanError, SpecError
+from vpa.images import check_image, to_tensor, to_uint8
 from vpa.models.cigan import CIGAN
 from vpa.models.classifier import TransitionClassifier
 from vpa.plan import score as scoring
@@ -32,7 +33,6 @@ from vpa.plan.astar import AStarConfig, search
 from vpa.plan.decode import decode_paths
 from vpa.plan.encode import EncodeConfig, Encoding, encode
 from vpa.plan.graph import GraphConfig, GraphPath, LatentGraph
-from vpa.plan.images import check_image, to_tensor, to_uint8
 from vpa.plan.interpolate import interpolate
 
 PLANNERS = ("interpolate", "astar", "graph", "graph-frames")

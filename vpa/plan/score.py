@@ -152,7 +152,7 @@ no specks, so a small one G draws is already a piece broken off (the rope's plau
 counts pieces from 3 pixels too)."""
 REDRAW_AREA_TOLERANCE = 0.3
 """A redrawn object's area may differ from the recorded one's by this share (the rope's
-plausibility check allows the same, :mod:`vpa.evaluate.plausibility`)."""
+plausibility check allows the same, :mod:`vpa.plan.checks`)."""
 
 
 def _objects(label: np.ndarray, n_objects: int, min_area_px: int) -> list[tuple[int, int]]:

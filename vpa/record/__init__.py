@@ -4,9 +4,9 @@
     summary = record(load_spec("recorders/block-wall-random-poke.toml"), "datasets/block-wall")
 """
 
+from vpa.record.episode import EpisodeResult, episode_id, episode_seeds, record_episode
 from vpa.record.policies import POLICIES, make_policy
 from vpa.record.recorder import RecordSummary, record
-from vpa.record.session import EpisodeResult, episode_id, episode_seeds, record_episode
 from vpa.record.spec import RecorderSpec, check_env, load_spec, parse_spec
 
 __all__ = ["POLICIES", "EpisodeResult", "RecordSummary", "RecorderSpec", "check_env",

@@ -5,7 +5,7 @@
     summary.episodes, summary.transitions, summary.transitions_per_s
 
 Workers pull episode indices from one shared counter that starts after the highest index
-already in the folder (:func:`vpa.record.session.next_index`); an index another recorder has
+already in the folder (:func:`vpa.record.episode.next_index`); an index another recorder has
 claimed is skipped. ``workers=1`` records in this process (no start-up cost); more workers
 are ``spawn``-ed processes, each with its own pybullet client. Stopping (Ctrl-C, SIGTERM, a
 killed parent) leaves finished episodes and at most one ``.partial`` per worker.
@@ -27,7 +27,7 @@ from typing import Any
 
 from vpa import errors
 from vpa.errors import LogWriteError, VpaError
-from vpa.record.session import (
+from vpa.record.episode import (
     EpisodeResult,
     Stopped,
     next_index,

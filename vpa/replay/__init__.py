@@ -50,7 +50,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from vpa.replay.episode import EpisodeSummary, log_episode
+    from vpa.replay.episodes import EpisodeSummary, log_episode
     from vpa.replay.recording import ReplayConfig, ReplayResult, replay
 
 __all__ = ["EpisodeSummary", "ReplayConfig", "ReplayResult", "log_episode", "replay"]

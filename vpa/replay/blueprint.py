@@ -19,7 +19,7 @@ from collections.abc import Sequence
 import rerun.blueprint as rrb
 
 from vpa.replay import layout as L
-from vpa.replay.episode import EpisodeSummary
+from vpa.replay.episodes import EpisodeSummary
 from vpa.replay.layout import DEFAULT_MAX_TABS
 
 

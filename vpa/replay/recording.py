@@ -38,7 +38,7 @@ from vpa.errors import LogReadError, ReplayError
 from vpa.log.reader import EpisodeReader
 from vpa.replay import layout as L
 from vpa.replay.blueprint import DEFAULT_MAX_TABS, make_blueprint, tab_count
-from vpa.replay.episode import EpisodeSummary, log_episode
+from vpa.replay.episodes import EpisodeSummary, log_episode
 from vpa.replay.sources import Source, find_sources
 
 RRD_SUFFIX = ".rrd"

@@ -18,6 +18,7 @@ from torch import Tensor, nn
 
 from vpa.data.index import file_sha256
 from vpa.errors import TrainError
+from vpa.images import to_uint8 as images_to_uint8
 from vpa.models import cigan as cigan_mod
 from vpa.models import classifier as clf_mod
 from vpa.models import inverse as inv_mod
@@ -35,8 +36,8 @@ from vpa.models.common import (
 )
 from vpa.models.registry import entry, make_config, make_model
 from vpa.train import symmetries
+from vpa.train.batches import TrainData
 from vpa.train.config import TrainConfig
-from vpa.train.data import TrainData
 
 
 class Job(ABC):
@@ -111,8 +112,7 @@ def _single_step(model: nn.Module, loss_fn: Any, batch: dict[str, Tensor],
 
 def to_uint8(images: Tensor) -> np.ndarray:
     """(B, C, H, W) in [-1, 1] → (B, H, W, 3) uint8."""
-    x = ((images.detach().clamp(-1, 1) + 1) * 127.5).round().to(torch.uint8).cpu().numpy()
-    x = x.transpose(0, 2, 3, 1)
+    x = images_to_uint8(images)
     return np.repeat(x, 3, axis=3) if x.shape[3] == 1 else x
 
 

@@ -29,8 +29,8 @@ from vpa import __version__
 from vpa.errors import ModelError, RunMismatchError, TrainError, VpaError
 from vpa.models.common import ConfigBase
 from vpa.train import artifacts, checkpoint
+from vpa.train.batches import TrainData, load_train_data
 from vpa.train.config import TrainConfig
-from vpa.train.data import TrainData, load_train_data
 from vpa.train.jobs import Job, check_job, make_job
 
 

@@ -39,11 +39,12 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from vpa.act.execution_log import ExecutionLog
 from vpa.act.loop import ExecutionResult
-from vpa.act.record import ExecutionLog
 from vpa.act.task import Task, make_task_env
 from vpa.constants import STREAM_LABELLED
 from vpa.errors import ModelError, SpecError
+from vpa.images import to_tensor
 from vpa.models import qnet
 from vpa.models.common import ACTION, ACTION_CHOICE, GOAL, NEXT_STATE, REWARD, STATE, TARGET
 from vpa.models.registry import make_config
@@ -275,19 +276,13 @@ class LabelledData:
         return out
 
 
-def images_to_tensor(images: np.ndarray, device: torch.device | str = "cpu") -> Tensor:
-    """(B, H, W, C) uint8 → (B, C, H, W) float in [-1, 1], as the trainer feeds the models."""
-    x = torch.from_numpy(np.ascontiguousarray(images)).to(device).permute(0, 3, 1, 2).float()
-    return x.div_(127.5).sub_(1.0)
-
-
 @torch.no_grad()
 def embed_images(vae: VAE, images: np.ndarray, batch_size: int = 256) -> np.ndarray:
     """VAE means of (N, H, W, C) uint8 images → (N, L) float32."""
     device = next(vae.parameters()).device
     out = [np.zeros((0, vae.config.latent_dim), np.float32)]
     for i in range(0, len(images), batch_size):
-        x = images_to_tensor(images[i:i + batch_size], device)
+        x = to_tensor(images[i:i + batch_size], device)
         out.append(vae.embed(x).float().cpu().numpy())
     return np.concatenate(out).astype(np.float32)
 
@@ -349,7 +344,7 @@ def load_labelled(dataset: str | Path, variant: BatchRLVariant, *, vae: str | Pa
     emb_now = emb_next = None
     vae_info: dict[str, Any] = {}
     if variant.needs_vae:
-        from vpa.act.models import run_provenance
+        from vpa.act.runs import run_provenance
 
         model = _vae(vae, device)
         vae_info = ({"model": "vae"} if isinstance(vae, nn.Module) else run_provenance(str(vae)))
@@ -628,7 +623,7 @@ def run_batch_rl(task: Task, data: LabelledData, out_dir: str | Path, *,
                  extra: dict[str, Any] | None = None) -> ExecutionResult:
     """Fit Q to the task's goal, act greedily, and log the run as an execution episode.
 
-    The episode follows the act loop's convention (:class:`vpa.act.record.ExecutionLog`):
+    The episode follows the act loop's convention (:class:`vpa.act.execution_log.ExecutionLog`):
     facts.extra ``{"task", "method", "act_config", "models"}`` with ``act_config`` holding the
     variant, the FQI schedule, the data used and the fit's history; a ``distance`` event per
     step; a ``done`` event. Like the act loop, it stops at success or after ``max_steps``.

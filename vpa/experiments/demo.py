@@ -116,7 +116,7 @@ def run_demo(cfg: DemoConfig) -> dict[str, Any]:
         VpaError: any stage failed (its own one-line error).
     """
     from vpa.evaluate.run import EvalConfig, evaluate
-    from vpa.record.demo import demo_dataset
+    from vpa.record.demo_dataset import demo_dataset
     from vpa.replay import ReplayConfig, replay
 
     t0 = time.perf_counter()

@@ -9,10 +9,10 @@ from typing import Any
 import cv2
 import numpy as np
 import pytest
-from datakit import scene
+from support.datakit import scene
 
-from vpa.data.preprocess import STEPS, Preprocess
 from vpa.errors import ConvertError, SpecError
+from vpa.ingest.preprocess import STEPS, Preprocess
 
 
 def photo() -> np.ndarray:

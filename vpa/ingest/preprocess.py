@@ -44,8 +44,8 @@ from typing import Any, ClassVar
 import cv2
 import numpy as np
 
-from vpa.data.images import read_image_file
 from vpa.errors import ConvertError, SpecError
+from vpa.ingest.ros_images import read_image_file
 
 DEFAULT_SIZE = 64
 

@@ -7,13 +7,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from datakit import files_of, write_video
+from support.datakit import files_of, write_video
 
 from vpa.cli import main
 from vpa.constants import STREAM_OBSERVATION
-from vpa.data.spec import ConvertSpec, EpisodesSpec, VideoSpec
-from vpa.data.video import convert_video, parse_source
 from vpa.errors import ConvertError
+from vpa.ingest.convert_spec import ConvertSpec, EpisodesSpec, VideoSpec
+from vpa.ingest.video import convert_video, parse_source
 from vpa.log import EpisodeReader
 from vpa.log.dataset import list_episodes
 

@@ -7,9 +7,9 @@ single ``.db3``/``.mcap`` file), all read through ``rosbags.highlevel.AnyReader`
 One bag at a time, messages in bag-time order: every ``stride``-th image of the image topic is
 decoded, checked to have the bag's one size, preprocessed and becomes a frame; actions and
 states are matched to frames by bag time, past-only, within ``[sync] max_age_s`` (see
-:class:`~vpa.data.spec.SyncSpec`); a message on the reset topic, a time gap or a frame count
-ends an episode. Each episode's sync report (frames, matched, dropped, max skew) is kept in
-``facts.extra['sync']``. Log times of the episode's messages are the bag times.
+:class:`~vpa.ingest.convert_spec.SyncSpec`); a message on the reset topic, a time gap or a
+frame count ends an episode. Each episode's sync report (frames, matched, dropped, max skew)
+is kept in ``facts.extra['sync']``. Log times of the episode's messages are the bag times.
 
 Bad input is reported as one :class:`~vpa.errors.ConvertError` line: a missing topic (listing
 the bag's topics), a message type that is not an image / has no numbers / has no definition, a
@@ -39,7 +39,9 @@ from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
 
 from vpa.constants import STREAM_LABELLED
-from vpa.data.convert import (
+from vpa.data.fields import NumericFields
+from vpa.errors import ConvertError, SpecError
+from vpa.ingest.convert import (
     ConvertReport,
     EpisodeBuffer,
     EpisodeResult,
@@ -47,16 +49,14 @@ from vpa.data.convert import (
     prepare_out,
     publish,
 )
-from vpa.data.fields import NumericFields
-from vpa.data.images import (
+from vpa.ingest.convert_spec import ConvertSpec
+from vpa.ingest.ros_images import (
     COMPRESSED_IMAGE_TYPE,
     IMAGE_TYPES,
     RAW_IMAGE_TYPE,
     decode_image,
     decode_raw,
 )
-from vpa.data.spec import ConvertSpec
-from vpa.errors import ConvertError, SpecError
 from vpa.log.metadata import EpisodeFacts
 
 

@@ -1,7 +1,7 @@
 """Helpers of the evaluation tests: synthetic execution episodes and tiny trained models.
 
 :func:`write_execution` writes an execution episode the way the act loop does (through
-:class:`vpa.act.record.ExecutionLog`), with chosen distances, so a test knows every number a
+:class:`vpa.act.execution_log.ExecutionLog`), with chosen distances, so a test knows every number a
 report must compute. Rope plan images (for the plausibility checks) are written on the
 convention's topics through the episode writer itself.
 
@@ -12,7 +12,6 @@ on it, once per session (block-wall reuses the plan tests' kit).
 from __future__ import annotations
 
 import dataclasses
-import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,10 +19,9 @@ from typing import Any
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(REPO / "tests" / "plan"))  # plan_kit, when run alone
+from support.plan_kit import one_thread
 
-from plan_kit import one_thread  # noqa: E402 - after the path it is found on
+REPO = Path(__file__).resolve().parents[2]
 
 TEST_ACT: dict[str, Any] = {
     "max_steps": 3, "waypoints": 2, "n_plan_samples": 2,
@@ -54,7 +52,7 @@ def write_execution(folder: Path, task_id: str, *, domain: str = "block-wall", s
     0.05 for the rope). Without ``done`` the episode is finished without a ``done`` event (a
     run cut short and recovered).
     """
-    from vpa.act.record import ExecutionLog
+    from vpa.act.execution_log import ExecutionLog
     from vpa.log import EpisodeFacts, EpisodeWriter
 
     radius = 0.05 if domain.startswith("rope") else 0.5
@@ -156,7 +154,7 @@ class DomainKit:
 def domain_kit(base: Path, domain: str, *, vae: bool = False) -> DomainKit:
     """Record 6 labelled episodes of 8 steps and train debug models (once per session)."""
     if domain == "block-wall" and not vae:
-        from plan_kit import trained_models
+        from support.plan_kit import trained_models
 
         k = trained_models(base)
         return DomainKit(domain, k.dataset, k.cigan, k.inverse, k.classifier)

@@ -36,9 +36,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from vpa import __version__
-from vpa.data.convert import encode_png_fast
 from vpa.data.index import DatasetIndex
 from vpa.errors import DatasetError
+from vpa.ingest.convert import encode_png_fast
 
 CODEBASE_VERSION = "v3.0"
 CHUNKS_SIZE = 1000

@@ -3,7 +3,7 @@
 :func:`log_plan` writes one planning step the way execution episodes do (the convention of
 :mod:`vpa.replay`): a ``replan`` event naming the adopted plan, its waypoint images on
 ``/plan/image`` with a ``/plan/latent`` each (same step, waypoint order), and ``/plan/score``
-for every candidate considered. The act loop and :class:`vpa.act.record.ExecutionLog` use it.
+for every candidate considered. The act loop and :class:`vpa.act.execution_log.ExecutionLog` use it.
 
 ``vpa plan ... --out plan.mcap`` writes a *plan file*: an ``execution``-stream episode
 (source ``plan``) with no observations beyond the start, so ``vpa replay plan.mcap`` shows it
@@ -39,10 +39,11 @@ from vpa.constants import (
     TOPIC_PLAN_IMAGE,
 )
 from vpa.errors import PlanError, VpaError
+from vpa.images import check_image
 from vpa.log import EpisodeFacts, EpisodeReader, EpisodeWriter
 from vpa.plan.encode import Encoding
-from vpa.plan.images import ImageSource, check_image
 from vpa.plan.planner import Candidate, PlanConfig, PlanResult
+from vpa.plan.start_goal import ImageSource
 
 EVENT_REPLAN = "replan"  # the names the replay reads (vpa.replay.execution)
 SOURCE_PLAN = "plan"

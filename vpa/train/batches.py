@@ -23,6 +23,7 @@ from vpa.constants import STREAM_LABELLED
 from vpa.data.build import build_index
 from vpa.data.index import DatasetIndex
 from vpa.errors import DatasetError
+from vpa.images import uint8_to_model
 from vpa.models.common import ACTION, ACTION_CHOICE, CONTEXT, NEXT_OBS, OBS
 
 CHOICE_COLUMN = "action_block"  # two-block: which block; a discrete action part
@@ -170,7 +171,7 @@ class TrainData:
         # Contiguous (B, C, H, W) floats: a channels-last batch made the convolutions ~15%
         # slower on the CPU (small CIGAN step, batch 64: 470 -> 390 ms).
         x = torch.from_numpy(cache[rows])  # (B, C, H, W) uint8, a fresh contiguous array
-        return x.to(device=device).float().div_(127.5).sub_(1.0)
+        return uint8_to_model(x, device)
 
 
 def _channels_first(cache: np.ndarray) -> np.ndarray:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from vpa.act.batch_rl import (
+from vpa.baselines.batch_rl import (
     BatchRLVariant,
     FQIConfig,
     Goal,

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from vpa.constants import STREAM_LABELLED, STREAM_OBSERVATION
-from vpa.data.spec import ConvertSpec
 from vpa.errors import SpecError
+from vpa.ingest.convert_spec import ConvertSpec
 
 FULL = """
 name = "rope-pr2"

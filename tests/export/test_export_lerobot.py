@@ -14,8 +14,8 @@ from vpa.cli import main
 from vpa.constants import STREAM_EXECUTION, STREAM_LABELLED, STREAM_OBSERVATION
 from vpa.data.build import BuildConfig, build_index
 from vpa.data.index import DatasetIndex
-from vpa.data.lerobot import export_lerobot
 from vpa.errors import DatasetError
+from vpa.export.lerobot import export_lerobot
 
 
 @pytest.fixture

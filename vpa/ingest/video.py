@@ -8,7 +8,7 @@ one size, preprocessed (``[preprocess]``) and cut into episodes by ``[episodes] 
 (a frame count) or ``gap_s`` (a gap in the frame times). Frame times: a file's own timestamps
 (or frame index / ``[video] fps``), so converting a file twice gives the same episodes and ids;
 a camera's frames get the wall clock. Episodes are written whole, like every conversion
-(:mod:`vpa.data.convert`).
+(:mod:`vpa.ingest.convert`).
 """
 
 from __future__ import annotations
@@ -21,7 +21,8 @@ import cv2
 import numpy as np
 
 from vpa.constants import STREAM_OBSERVATION
-from vpa.data.convert import (
+from vpa.errors import ConvertError
+from vpa.ingest.convert import (
     ConvertReport,
     EpisodeBuffer,
     EpisodeResult,
@@ -29,8 +30,7 @@ from vpa.data.convert import (
     prepare_out,
     publish,
 )
-from vpa.data.spec import ConvertSpec
-from vpa.errors import ConvertError
+from vpa.ingest.convert_spec import ConvertSpec
 from vpa.log.metadata import EpisodeFacts
 
 Progress = Callable[[int], None]

@@ -1,4 +1,4 @@
-"""Images between the log (uint8 HWC) and the models (float NCHW in [-1, 1]); image sources.
+"""The start and goal images of a plan: an image file or a frame of an episode.
 
 A plan's start and goal come from an image file or from a frame of an episode:
 ``IMG`` (PNG/JPEG) or ``EPISODE[:STEP]`` (an ``.mcap``; STEP defaults to the first frame for
@@ -14,49 +14,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
-from torch import Tensor
 
 from vpa.constants import EPISODE_SUFFIX
 from vpa.errors import PlanError, VpaError
-
-IMAGE_SIZE_PX = 64
-
-
-def to_tensor(images: np.ndarray, device: torch.device | str = "cpu") -> Tensor:
-    """uint8 (B, H, W, C) or (H, W, C) → float (B, C, H, W) in [-1, 1] (as the trainer feeds)."""
-    x = np.asarray(images)
-    if x.ndim == 3:
-        x = x[None]
-    t = torch.from_numpy(np.ascontiguousarray(x)).to(device).permute(0, 3, 1, 2).float()
-    return t.div_(127.5).sub_(1.0)  # (B, C, H, W)
-
-
-def to_uint8(images: Tensor) -> np.ndarray:
-    """float (B, C, H, W) in [-1, 1] → uint8 (B, H, W, C)."""
-    x = ((images.detach().clamp(-1.0, 1.0) + 1.0) * 127.5).round().to(torch.uint8)
-    return x.permute(0, 2, 3, 1).cpu().numpy()  # (B, H, W, C)
-
-
-def check_image(image: np.ndarray, channels: int, what: str) -> np.ndarray:
-    """A uint8 (64, 64, channels) copy of ``image``; 3 → 1 channel by luminance if needed.
-
-    Raises:
-        PlanError: wrong size, dtype, or a 1-channel image where 3 are needed.
-    """
-    img = np.asarray(image)
-    if img.ndim == 2:
-        img = img[:, :, None]
-    if img.dtype != np.uint8 or img.ndim != 3 or img.shape[:2] != (IMAGE_SIZE_PX, IMAGE_SIZE_PX):
-        raise PlanError(f"{what}: expected a uint8 64×64 image, got {img.dtype} {img.shape}; "
-                        "resize it to 64×64 (the models' input size)")
-    if img.shape[2] == channels:
-        return img.copy()
-    if img.shape[2] == 3 and channels == 1:
-        gray = img.astype(np.float32) @ np.array([0.299, 0.587, 0.114], dtype=np.float32)
-        return np.rint(gray).astype(np.uint8)[:, :, None]
-    raise PlanError(f"{what}: the image has {img.shape[2]} channel(s), the model needs "
-                    f"{channels}; use an image of the model's domain")
 
 
 @dataclass
@@ -117,7 +77,7 @@ def load_image_source(spec: str, *, default_last: bool = False) -> ImageSource:
         raise PlanError(f"{spec}: no such file; give an image (PNG/JPEG) or EPISODE.mcap[:STEP]")
     if p.name.endswith(EPISODE_SUFFIX):
         return _from_episode(p, spec, int(step_text) if step_text else None, default_last)
-    from vpa.data.images import read_image_file
+    from vpa.ingest.ros_images import read_image_file
 
     try:
         image = read_image_file(str(p))

@@ -29,7 +29,7 @@ A TOML file, read into one frozen dataclass; unknown keys are errors. Every sect
     fps = 0.0                          # frame rate when the source has no timestamps (0: from it)
     max_frames = 0                     # stop after this many frames in all (0: to the end)
 
-    [preprocess]                       # see vpa.data.preprocess
+    [preprocess]                       # see vpa.ingest.preprocess
     size = 64
     steps = [{op = "crop", x = 80, y = 0, width = 480, height = 480}, {op = "grayscale"}]
 
@@ -51,8 +51,8 @@ from pathlib import Path
 from typing import Any
 
 from vpa.constants import STREAM_LABELLED, STREAM_OBSERVATION
-from vpa.data.preprocess import Preprocess
 from vpa.errors import SpecError
+from vpa.ingest.preprocess import Preprocess
 
 LOOKUPS = ("next_frame", "this_frame")
 

@@ -1,20 +1,20 @@
-"""Fixtures of the data tests (the helpers are in ``datakit.py``)."""
+"""Fixtures of the ingest tests (the helpers are in ``support/datakit.py``)."""
 
 from __future__ import annotations
 
 from typing import Any
 
 import pytest
-from datakit import make_bag, write_video
+from support.datakit import make_bag, write_video
 
 
 @pytest.fixture(name="make_bag")
 def make_bag_fixture() -> Any:
-    """:func:`datakit.make_bag`."""
+    """:func:`support.datakit.make_bag`."""
     return make_bag
 
 
 @pytest.fixture(name="write_video")
 def write_video_fixture() -> Any:
-    """:func:`datakit.write_video`."""
+    """:func:`support.datakit.write_video`."""
     return write_video

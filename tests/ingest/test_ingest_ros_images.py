@@ -5,10 +5,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-from datakit import scene
+from support.datakit import scene
 
-from vpa.data.images import ENCODINGS, decode_compressed, decode_raw
 from vpa.errors import ConvertError
+from vpa.ingest.ros_images import ENCODINGS, decode_compressed, decode_raw
 
 RGB = scene(1, 8, 6)
 H, W = RGB.shape[:2]

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from datakit import (
+from support.datakit import (
     ACTION_TOPIC,
     IMAGE_TOPIC,
     PERIOD_NS,
@@ -20,10 +20,10 @@ from datakit import (
 
 from vpa.cli import main
 from vpa.constants import STREAM_LABELLED, STREAM_OBSERVATION, TOPIC_CONTEXT
-from vpa.data.preprocess import Preprocess
-from vpa.data.rosbag import _parse_raw_image, convert_rosbag
-from vpa.data.spec import ConvertSpec, EpisodesSpec, SyncSpec, TopicsSpec
 from vpa.errors import ConvertError, SpecError
+from vpa.ingest.convert_spec import ConvertSpec, EpisodesSpec, SyncSpec, TopicsSpec
+from vpa.ingest.preprocess import Preprocess
+from vpa.ingest.rosbag import _parse_raw_image, convert_rosbag
 from vpa.log import EpisodeReader
 from vpa.log.dataset import list_episodes, list_partials
 
@@ -150,7 +150,7 @@ def test_stride_keeps_every_nth_frame(tmp_path: Path) -> None:
 
 
 def test_context_topic_becomes_the_context_image(tmp_path: Path) -> None:
-    from datakit import _AnyWriter, image_msg, scene
+    from support.datakit import _AnyWriter, image_msg, scene
 
     path = tmp_path / "ctx"
     w = _AnyWriter(path, "mcap")

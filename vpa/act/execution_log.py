@@ -35,7 +35,7 @@ import numpy as np
 from vpa.constants import STREAM_EXECUTION, TOPIC_CONTEXT, TOPIC_GOAL_IMAGE, TOPIC_TRACKER_IMAGE
 from vpa.errors import LogWriteError
 from vpa.log import EpisodeFacts, EpisodeWriter
-from vpa.plan.episode import log_plan
+from vpa.plan.plan_log import log_plan
 from vpa.plan.planner import PlanResult
 
 EVENT_RESET = "reset"

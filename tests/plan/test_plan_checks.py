@@ -4,11 +4,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from evalkit import rope_context, rope_image, write_rope_execution
+from support.evalkit import rope_context, rope_image, write_rope_execution
 
 from vpa.evaluate.executions import read_outcome
 from vpa.evaluate.metrics import summarize
-from vpa.evaluate.plausibility import check_plan
+from vpa.plan.checks import check_plan
 
 START = rope_image([(4, 32), (50, 32)])  # a straight rope between the two obstacles
 BENT = rope_image([(4, 32), (25, 30), (40, 38)])
