@@ -28,7 +28,7 @@ Cases (every time is the minimum over ``--repeats`` runs, after one warm-up run)
   through G and the classifier. The speed-up is the ratio of the two minima; the median of
   the per-round ratios is printed beside it.
 
-Targets (issue 6, this 2-core CPU): interpolation plan < 0.5 s, A* plan < 5 s, batched ≥ 5×
+Targets (a 2-core CPU): interpolation plan < 0.5 s, A* plan < 5 s, batched ≥ 5×
 faster than unbatched.
 
 Where the batched decode goes (small preset, 1 thread, torch.profiler): the five transposed

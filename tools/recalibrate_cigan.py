@@ -1,10 +1,10 @@
-"""Give a CIGAN run trained before BatchNorm recalibration the statistics planning needs.
+"""Give a CIGAN run trained without BatchNorm recalibration the statistics planning needs.
 
     python tools/recalibrate_cigan.py runs/bw-cigan data/block-wall --out runs/bw-cigan-recal
 
-`vpa train cigan` now re-estimates G's and Q's BatchNorm running statistics on real frames
+`vpa train cigan` re-estimates G's and Q's BatchNorm running statistics on real frames
 after every epoch (``vpa.models.cigan.recalibrate_batchnorm``), so its checkpoints decode real
-frames' encodings in eval mode. A run trained before that change does not; this tool copies
+frames' encodings in eval mode. A checkpoint trained without that step does not; this tool copies
 the run folder to ``--out`` and recalibrates the copy's checkpoint from ``DATASET`` with the
 same batches the trainer would use after its last epoch (the original run is not touched).
 Prints the reconstruction error of Q's means on held-out pairs before and after, as JSON.

@@ -9,8 +9,8 @@ Two renderers draw the same scene and agree pixel for pixel away from edge ties:
   point the tiny renderer samples (pixel corners, edges inclusive), so it reproduces the
   pybullet image without a rasteriser.
 
-Measured on the 2-core development CPU (AMD EPYC, one process; ``observe()`` repeated
-2,000 times): two-block 0.04 ms per frame with numpy, 0.78 ms with pybullet; block-wall
+Why numpy (figures in docs/findings.md; ``observe()`` repeated 2,000 times, one process on a
+2-core CPU): two-block 0.04 ms per frame with numpy, 0.78 ms with pybullet; block-wall
 0.05 / 1.04 ms; rope 0.8 / 1.7 ms (both including the one-channel preprocessing). A full
 two-block transition (``sample_action`` + ``step`` with its observation) runs at ~9,000/s
 with numpy and ~830/s with pybullet. The numpy renderer is the default everywhere: for the
