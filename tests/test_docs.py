@@ -104,7 +104,8 @@ def test_relative_links_resolve_inside_the_repository(doc: Path) -> None:
         resolved = (doc.parent / path).resolve()
         if not resolved.is_relative_to(ROOT) or not resolved.exists():
             broken.append(target)
-    assert not broken, f"{doc.relative_to(ROOT)}: links outside the repository or to nothing: {broken}"
+    assert not broken, f"{doc.relative_to(ROOT)}: links outside the repository or to nothing: " \
+        f"{broken}"
 
 
 def test_no_tracked_file_speaks_of_development_history() -> None:
