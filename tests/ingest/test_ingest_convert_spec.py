@@ -83,10 +83,10 @@ def test_canonical_toml_round_trips_and_hashes_stably(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(("text", "match"), [
-    ('colour = "red"\n', r"unknown key\(s\) colour; allowed: name, domain, topics, sync, "
+    ('colour = "red"\n', r"unknown key\(s\) colour; allowed: name, domain, topics, sync, images, "
                          r"episodes, video, preprocess"),
     ('[topics]\nimag = "/x"\n', r"\[topics\]: unknown key\(s\) imag; allowed: image, action, "
-                               r"action_fields, state, state_fields, context"),
+                               r"action_fields, action_mode, state, state_fields, context"),
     ('[sync]\nmax_age_s = "1"\n', r"\[sync\]: max_age_s = '1' must be float"),
     ("[sync]\nmax_age_s = 0\n", r"max_age_s = 0.0 must be > 0"),
     ('[sync]\nlookup = "nearest"\n', r"lookup = 'nearest'; allowed: next_frame, this_frame"),

@@ -5,7 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-from support.datakit import scene
+from support.datakit import depth_to_mono, scene
 
 from vpa.errors import ConvertError
 from vpa.ingest.ros_images import ENCODINGS, decode_compressed, decode_raw
@@ -19,8 +19,16 @@ def _encode(encoding: str) -> tuple[np.ndarray, np.ndarray]:
     gray = cv2.cvtColor(RGB, cv2.COLOR_RGB2GRAY)
     if encoding in ("mono8", "8UC1"):
         return gray, gray[:, :, None]
-    if encoding in ("mono16", "16UC1"):
+    if encoding == "mono16":
         return (gray.astype("<u2") << 8).view(np.uint8), gray[:, :, None]
+    if encoding == "16UC1":  # depth in mm, 0 (unknown) in the first row
+        mm = (np.arange(H * W).reshape(H, W) * 97 % 5000).astype("<u2")
+        mm[0] = 0
+        return mm.view(np.uint8), depth_to_mono(mm.astype(np.float32) / 1000)
+    if encoding == "32FC1":  # depth in m, NaN and inf unknown
+        m = (np.arange(H * W).reshape(H, W) * 0.037 % 5.0).astype("<f4")
+        m[0, :3] = (np.nan, np.inf, -1.0)
+        return m.view(np.uint8), depth_to_mono(m)
     if encoding == "rgb8":
         return RGB.reshape(H, -1), RGB
     if encoding in ("bgr8", "8UC3"):
@@ -68,9 +76,9 @@ def test_row_padding_and_big_endian() -> None:
 
 
 def test_bad_raw_images() -> None:
-    with pytest.raises(ConvertError, match=r"encoding '32FC1' is not supported; supported: "
-                       "mono8"):
-        decode_raw(H, W, "32FC1", 4 * W, 0, b"\0" * 4 * W * H)
+    with pytest.raises(ConvertError, match=r"encoding '64FC1' is not supported; supported: "
+                       "mono8, .*16UC1, 32FC1$"):
+        decode_raw(H, W, "64FC1", 8 * W, 0, b"\0" * 8 * W * H)
     with pytest.raises(ConvertError, match=r"rgb8 image 8x6 \(step 24\) has 10 data bytes"):
         decode_raw(H, W, "rgb8", 3 * W, 0, b"\0" * 10)
 

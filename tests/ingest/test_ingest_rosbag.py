@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -93,7 +94,7 @@ def test_actions_are_matched_past_only_and_reported(tmp_path: Path, storage: str
     if action_type == "twist":
         assert ep.facts.action_names == ("linear.x", "linear.y", "linear.z", "angular.x",
                                          "angular.y", "angular.z")
-        np.testing.assert_allclose(actions[:, :2], np.stack(bag.actions))
+        np.testing.assert_allclose(actions, np.stack(bag.actions))
     else:
         assert ep.facts.action_names == ("data[0]", "data[1]")
         np.testing.assert_allclose(actions, np.stack(bag.actions), rtol=1e-6)
@@ -107,11 +108,28 @@ def test_actions_are_matched_past_only_and_reported(tmp_path: Path, storage: str
 def test_max_age_drops_stale_actions(tmp_path: Path) -> None:
     bag = make_bag(tmp_path / "bag", frames=5, actions=True, action_lag_ns=10_000_000)
     spec = ConvertSpec(topics=TopicsSpec(image=IMAGE_TOPIC, action=ACTION_TOPIC),
-                       sync=SyncSpec(max_age_s=0.05))  # actions are 90 ms old at frame i+1
+                       sync=SyncSpec(max_age_s=0.095))  # actions are 90 ms old at frame i+1
     convert_rosbag([bag.path], spec, tmp_path / "out")
     ep = EpisodeReader(list_episodes(tmp_path / "out")[0])
-    assert ep.actions()[0].tolist() == []
-    assert ep.facts.extra["sync"]["matched"] == 0 and ep.facts.extra["sync"]["dropped"] == 4
+    assert ep.actions()[0].tolist() == [0, 1, 2, 3]
+    spec = dataclasses.replace(spec, sync=SyncSpec(max_age_s=0.05))
+    with pytest.raises(ConvertError, match=r"episode 0 \(5 frames.*labelled without a single "
+                       r"action: sync matched 0, dropped 4, 4 /poke message\(s\) during it, "
+                       r"max age 0.05 s; raise \[sync\] max_age_s \(--max-age-s\)"):
+        convert_rosbag([bag.path], spec, tmp_path / "out2")
+    assert files_of(tmp_path / "out2") == []
+
+
+def test_cli_refuses_a_labelled_episode_without_actions(tmp_path: Path,
+                                                        capsys: pytest.CaptureFixture[str]
+                                                        ) -> None:
+    bag = make_bag(tmp_path / "bag", frames=5, actions=True, action_lag_ns=30_000_000)
+    code = main(["convert", "rosbag", str(bag.path), "--image-topic", IMAGE_TOPIC,
+                 "--action-topic", ACTION_TOPIC, "--max-age-s", "0.01", "--out",
+                 str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "sync matched 0, dropped 4" in err
+    assert list_episodes(tmp_path / "out") == []
 
 
 def test_this_frame_lookup_holds_the_command_at_each_frame(tmp_path: Path) -> None:
@@ -245,8 +263,9 @@ def test_missing_topic_lists_the_bags_topics(tmp_path: Path) -> None:
 def test_an_image_topic_of_another_type_is_refused(tmp_path: Path) -> None:
     bag = make_bag(tmp_path / "a", frames=2, extra_topics=True)
     spec = ConvertSpec(topics=TopicsSpec(image="/chatter"))
-    with pytest.raises(ConvertError, match=r"/chatter has type std_msgs/msg/String; an image "
-                       "topic must be one of"):
+    with pytest.raises(ConvertError, match=r"/chatter has type std_msgs/msg/String, not an "
+                       r"image type \(sensor_msgs/msg/Image, .*\); its image topics are "
+                       "/camera/image$"):
         convert_rosbag([bag.path], spec, tmp_path / "out")
 
 
@@ -269,8 +288,9 @@ def test_unknown_message_types_are_clear_errors(tmp_path: Path) -> None:
         c = w.add_connection("/cam", "acme_msgs/msg/Frame", typestore=store)
         msg = store.types["acme_msgs/msg/Frame"](pixels=np.zeros(4, np.uint8))
         w.write(c, T0_NS, store.serialize_cdr(msg, "acme_msgs/msg/Frame"))
-    with pytest.raises(ConvertError, match=r"/cam has type acme_msgs/msg/Frame; an image topic "
-                       "must be one of sensor_msgs/msg/Image, sensor_msgs/msg/CompressedImage"):
+    with pytest.raises(ConvertError, match=r"/cam has type acme_msgs/msg/Frame, not an image "
+                       r"type \(sensor_msgs/msg/Image, sensor_msgs/msg/CompressedImage, "
+                       r"foxglove.RawImage, foxglove.CompressedImage\); the bag has no image"):
         convert_rosbag([path], ConvertSpec(topics=TopicsSpec(image="/cam")), tmp_path / "out")
     broken = tmp_path / "broken"  # a definition that does not match its recorded hash
     with Writer(broken, version=9, storage_plugin=StoragePlugin.MCAP) as w:
@@ -329,9 +349,16 @@ def test_crop_that_does_not_fit_is_one_clear_error(tmp_path: Path) -> None:
         convert_rosbag([bag.path], spec, tmp_path / "out")
 
 
-def test_no_image_topic_is_a_spec_error(tmp_path: Path) -> None:
-    with pytest.raises(SpecError, match="--image-topic"):
-        convert_rosbag([tmp_path], ConvertSpec(), tmp_path / "out")
+def test_without_an_image_topic_the_bags_one_image_topic_is_used(tmp_path: Path) -> None:
+    bag = make_bag(tmp_path / "a", frames=3, extra_topics=True)
+    report = convert_rosbag([bag.path], ConvertSpec(), tmp_path / "out")
+    (path,) = list_episodes(tmp_path / "out")
+    assert report.written == 1 and EpisodeReader(path).facts.extra["image_topic"] == IMAGE_TOPIC
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ConvertError, match=r"no bag in it .* it holds nothing"):
+        convert_rosbag([tmp_path / "empty"], ConvertSpec(), tmp_path / "o2")
+    with pytest.raises(SpecError, match="no bag to convert"):
+        convert_rosbag([], ConvertSpec(), tmp_path / "o3")
 
 
 def test_missing_bag(tmp_path: Path) -> None:

@@ -36,6 +36,8 @@ def _common(p: argparse.ArgumentParser, out_required: bool = True) -> None:
     p.add_argument("--max-frames", type=int, help="frames per episode ([episodes] max_frames)")
     p.add_argument("--gap-s", type=float, help="a time gap (s) that starts a new episode")
     p.add_argument("--stride", type=int, help="keep every n-th frame")
+    p.add_argument("--min-frames", type=int,
+                   help="shorter episodes are skipped ([episodes] min_frames, default 2)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
 
 
@@ -48,6 +50,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     rb.add_argument("--action-topic", help="action topic (labelled episodes)")
     rb.add_argument("--state-topic", help="numeric state topic")
     rb.add_argument("--reset-topic", help="a message here starts a new episode")
+    rb.add_argument("--action-fields",
+                    help="comma-separated field paths of the action to keep "
+                         "(position, twist.linear, data[0], ...)")
+    rb.add_argument("--action-mode", choices=("auto", "value", "delta"),
+                    help="value: the message's numbers; delta: their change from frame to "
+                         "frame; auto (default): delta for Pose/PoseStamped")
     rb.add_argument("--max-age-s", type=float, help="largest action age at its frame (s)")
     rb.add_argument("--workers", type=int, default=1,
                     help="threads decoding/preprocessing images while the bag is read "
@@ -70,13 +78,18 @@ def resolve_spec(args: argparse.Namespace) -> ConvertSpec:
     top = {k: v for k, v in (("domain", args.domain), ("name", args.name)) if v}
     episodes: dict[str, Any] = {
         k: v for k, v in (("max_frames", args.max_frames), ("gap_s", args.gap_s),
-                          ("stride", args.stride)) if v is not None}
+                          ("stride", args.stride), ("min_frames", args.min_frames))
+        if v is not None}
     topics: dict[str, Any] = {}
     sync: dict[str, Any] = {}
     video: dict[str, Any] = {}
     if args.kind == "rosbag":
         topics = {k: v for k, v in (("image", args.image_topic), ("action", args.action_topic),
-                                    ("state", args.state_topic)) if v}
+                                    ("state", args.state_topic),
+                                    ("action_mode", args.action_mode)) if v}
+        if args.action_fields:
+            topics["action_fields"] = tuple(f.strip() for f in args.action_fields.split(",")
+                                            if f.strip())
         if args.reset_topic:
             episodes["reset_topic"] = args.reset_topic
         if args.max_age_s is not None:
@@ -101,7 +114,7 @@ def _summary(report: ConvertReport) -> str:
     if len(report.episodes) > 50:
         lines.append(f"  ... and {len(report.episodes) - 50} more")
     lines.append(f"{report.written} episode(s) written, {report.existing} already there, "
-                 f"{report.too_short} too short; {report.frames} frames from "
+                 f"{report.too_short} too short (fewer than {report.min_frames} frames); {report.frames} frames from "
                  f"{report.messages} messages into {report.out}"
                  + (" (stopped by Ctrl-C)" if report.interrupted else ""))
     return "\n".join(lines)
@@ -110,16 +123,22 @@ def _summary(report: ConvertReport) -> str:
 def run(args: argparse.Namespace) -> int:
     """Exit 0 when the conversion completed."""
     if args.kind == "rosbag" and args.list_topics:
-        from vpa.ingest.rosbag import bag_topics
+        from vpa.ingest.rosbag import expand_bags, list_topics
 
-        listing = {str(b): bag_topics(b) for b in args.bags}
+        listing = {str(b): list_topics(b) for b in expand_bags(args.bags)}
         if args.json:
-            print(json.dumps(listing, indent=2))
+            print(json.dumps({b: [dataclasses.asdict(t) for t in ts]
+                              for b, ts in listing.items()}, indent=2))
         else:
             for bag, topics in listing.items():
                 print(bag)
-                for name, (msgtype, count) in topics.items():
-                    print(f"  {name}  {msgtype}  {count}")
+                for t in topics:
+                    role = f"  {t.role}" if t.role else ""
+                    detail = f" ({t.detail})" if t.detail else ""
+                    print(f"  {t.topic}  {t.msgtype}  {t.count}{role}{detail}")
+            print("roles: image = can be --image-topic; action = a command type "
+                  "(--action-topic); numbers = usable as --action-topic/--state-topic with "
+                  "--action-fields")
         return 0
     if args.out is None:
         raise ConvertError("--out DIR is required (the dataset folder to write)")

@@ -3,12 +3,15 @@
 ``geometry_msgs/Twist`` → ``linear.x, linear.y, linear.z, angular.x, angular.y, angular.z``;
 ``std_msgs/Float32MultiArray`` → ``data[0], data[1], ...``. Headers, multi-array layouts and
 time stamps are bookkeeping, not values, and are left out; strings are left out.
+``sensor_msgs/JointState`` → ``position[0], ..., velocity[0], ..., effort[0], ...`` (the
+arrays a message fills). :func:`delta` turns two such vectors of a pose stream into the change
+between them; :func:`has_numbers` tells from a type definition whether a type has numbers.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -100,3 +103,66 @@ class NumericFields:
         self._all = names
         self._index = index
         self.names = tuple(names[i] for i in index)
+
+
+_NUMERIC_BASES = {"bool", "byte", "char", "int8", "uint8", "int16", "uint16", "int32", "uint32",
+                  "int64", "uint64", "float32", "float64"}
+
+
+def has_numbers(fielddefs: Mapping[str, Any], msgtype: str) -> bool:
+    """Whether messages of ``msgtype`` carry numbers (outside headers and layouts), from a
+    rosbags typestore's ``fielddefs`` (False for a type it does not define)."""
+    seen: set[str] = set()
+
+    def walk(name: str) -> bool:
+        if name in SKIPPED_TYPES or name in seen or name not in fielddefs:
+            return False
+        seen.add(name)
+        return any(node(desc) for _, desc in fielddefs[name][1])
+
+    def node(desc: Any) -> bool:
+        kind, detail = desc
+        kind = int(kind)
+        if kind == 1:  # BASE: (type name, bound)
+            return str(detail[0]) in _NUMERIC_BASES
+        if kind == 2:  # NAME: a nested message
+            return walk(str(detail))
+        return node(detail[0])  # ARRAY / SEQUENCE: (element, count)
+
+    return walk(msgtype)
+
+
+def _quaternion_groups(names: Sequence[str]) -> list[int]:
+    """Start indices of ``<p>.x, <p>.y, <p>.z, <p>.w`` runs whose ``<p>`` is an orientation."""
+    starts = []
+    for i in range(len(names) - 3):
+        stem = names[i][:-2]
+        if (stem.endswith("orientation") or stem.endswith("rotation")) and \
+                list(names[i : i + 4]) == [f"{stem}.{c}" for c in "xyzw"]:
+            starts.append(i)
+    return starts
+
+
+def delta(names: Sequence[str], before: np.ndarray, after: np.ndarray) -> np.ndarray:
+    """The change from ``before`` to ``after`` (vectors named ``names``): ``after - before``,
+    except that an orientation quaternion (``*.orientation.x..w``) becomes the rotation from
+    one to the other, ``q_after * conj(q_before)`` (x, y, z, w; w >= 0)."""
+    out = np.asarray(after, np.float64) - np.asarray(before, np.float64)
+    for i in _quaternion_groups(names):
+        out[i : i + 4] = _relative_rotation(before[i : i + 4], after[i : i + 4])
+    return out
+
+
+def _relative_rotation(q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
+    """q1 * conj(q0) for quaternions (x, y, z, w), normalised, with w >= 0."""
+    x0, y0, z0, w0 = (float(v) for v in q0)
+    x1, y1, z1, w1 = (float(v) for v in q1)
+    x0, y0, z0 = -x0, -y0, -z0  # conj(q0)
+    q = np.array([w1 * x0 + x1 * w0 + y1 * z0 - z1 * y0,
+                  w1 * y0 - x1 * z0 + y1 * w0 + z1 * x0,
+                  w1 * z0 + x1 * y0 - y1 * x0 + z1 * w0,
+                  w1 * w0 - x1 * x0 - y1 * y0 - z1 * z0])
+    n = float(np.linalg.norm(q))
+    if n > 0:
+        q /= n
+    return -q if q[3] < 0 else q

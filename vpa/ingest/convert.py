@@ -142,6 +142,8 @@ class ConvertReport:
         sources: the bags or videos converted.
         episodes: one entry per episode found (written or already there).
         too_short: episodes skipped for having fewer than ``min_frames`` frames.
+        too_short_frames: the frame count of each of them.
+        min_frames: the spec's ``[episodes] min_frames``.
         frames: frames kept in all.
         messages: messages (or video frames) read in all.
         interrupted: a camera capture was stopped by Ctrl-C (what was complete was kept).
@@ -151,6 +153,8 @@ class ConvertReport:
     sources: list[str] = field(default_factory=list)
     episodes: list[EpisodeResult] = field(default_factory=list)
     too_short: int = 0
+    too_short_frames: list[int] = field(default_factory=list)
+    min_frames: int = 1
     frames: int = 0
     messages: int = 0
     interrupted: bool = False

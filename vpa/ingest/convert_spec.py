@@ -6,9 +6,12 @@ A TOML file, read into one frozen dataclass; unknown keys are errors. Every sect
     domain = "rope"                    # the episodes' domain
 
     [topics]                           # rosbag only
-    image = "/kinect/rgb/image_raw"    # sensor_msgs/Image (any common encoding) or CompressedImage
+    image = "/kinect/rgb/image_raw"    # sensor_msgs/Image (any common encoding), CompressedImage,
+                                       # foxglove.RawImage / CompressedImage
     action = "/poke"                   # optional; with it the stream is `labelled`
     action_fields = ["linear.x"]       # optional: field paths to keep (default: every number)
+    action_mode = "auto"               # "value", "delta" (change between frames), "auto": delta
+                                       # for Pose/PoseStamped, value for the rest
     state = ""                         # optional numeric state topic (→ /state)
     state_fields = []
     context = ""                       # optional obstacle-only image topic (→ /observation/context)
@@ -17,6 +20,9 @@ A TOML file, read into one frozen dataclass; unknown keys are errors. Every sect
     max_age_s = 0.5                    # an action older than this (vs. its frame) is no match
     lookup = "next_frame"              # u_t = latest action at or before frame t+1 ("next_frame")
                                        # or at or before frame t ("this_frame"; a held command)
+
+    [images]
+    depth_max_m = 4.0                  # depth images: this depth (m) and beyond is 255
 
     [episodes]
     reset_topic = ""                   # rosbag: any message here starts a new episode
@@ -35,6 +41,8 @@ A TOML file, read into one frozen dataclass; unknown keys are errors. Every sect
 
 The resolved spec is attached to every episode as canonical TOML (:meth:`ConvertSpec.to_toml`);
 its :attr:`ConvertSpec.sha256` (text plus the content of files it reads) goes into episode ids.
+Keys added after the first release (:data:`LATER_KEYS`) are written only when they differ from
+their default, so a spec that does not use them keeps its text, and its episodes their ids.
 """
 
 from __future__ import annotations
@@ -55,6 +63,9 @@ from vpa.errors import SpecError
 from vpa.ingest.preprocess import Preprocess
 
 LOOKUPS = ("next_frame", "this_frame")
+ACTION_MODES = ("auto", "value", "delta")
+LATER_KEYS = {"topics": ("action_mode",), "images": ("depth_max_m",)}
+"""Keys that :meth:`ConvertSpec.to_toml` writes only when they are not at their default."""
 
 
 @dataclass(frozen=True)
@@ -67,7 +78,12 @@ class TopicsSpec:
         action: the action topic (``Float32/64MultiArray`` or any message with numbers); empty
             for observation-only episodes.
         action_fields: field paths of the action message to keep, in order (empty: every
-            numeric field except ``header``/``layout``).
+            numeric field except ``header``/``layout``); a path keeps everything under it
+            (``position`` of a ``JointState``, ``twist.linear`` of a ``TwistStamped``).
+        action_mode: ``value``: the action is the message's numbers; ``delta``: the change
+            of the numbers from frame t to frame t+1 (a pose stream; orientation quaternions
+            change by the relative rotation); ``auto``: ``delta`` for ``Pose``/``PoseStamped``,
+            ``value`` otherwise.
         state: a numeric state topic (ground truth, joint states...); empty for none.
         state_fields: field paths of the state message to keep (empty: every number).
         context: an obstacle-only image topic; its latest message at or before an episode's
@@ -77,6 +93,7 @@ class TopicsSpec:
     image: str = ""
     action: str = ""
     action_fields: tuple[str, ...] = ()
+    action_mode: str = "auto"
     state: str = ""
     state_fields: tuple[str, ...] = ()
     context: str = ""
@@ -95,6 +112,18 @@ class SyncSpec:
 
     max_age_s: float = 0.5
     lookup: str = "next_frame"
+
+
+@dataclass(frozen=True)
+class ImagesSpec:
+    """How image messages become pixels.
+
+    Attributes:
+        depth_max_m: depth images (``16UC1`` mm, ``32FC1`` m, ``compressedDepth``) become one
+            channel, 0 at the camera and 255 at this depth (and beyond); unknown depth is 0.
+    """
+
+    depth_max_m: float = 4.0
 
 
 @dataclass(frozen=True)
@@ -131,9 +160,9 @@ class VideoSpec:
     max_frames: int = 0
 
 
-_SECTIONS: dict[str, type] = {"topics": TopicsSpec, "sync": SyncSpec,
+_SECTIONS: dict[str, type] = {"topics": TopicsSpec, "sync": SyncSpec, "images": ImagesSpec,
                               "episodes": EpisodesSpec, "video": VideoSpec}
-_TOP_KEYS = ("name", "domain", "topics", "sync", "episodes", "video", "preprocess")
+_TOP_KEYS = ("name", "domain", "topics", "sync", "images", "episodes", "video", "preprocess")
 
 
 @dataclass(frozen=True)
@@ -143,7 +172,7 @@ class ConvertSpec:
     Attributes:
         name: the spec's name (recorded as the episodes' ``spec_name``).
         domain: the episodes' domain.
-        topics / sync / episodes / video: the sections.
+        topics / sync / images / episodes / video: the sections.
         preprocess: the image pipeline.
         path: the file it was read from (None when built in code).
     """
@@ -152,6 +181,7 @@ class ConvertSpec:
     domain: str = "real"
     topics: TopicsSpec = field(default_factory=TopicsSpec)
     sync: SyncSpec = field(default_factory=SyncSpec)
+    images: ImagesSpec = field(default_factory=ImagesSpec)
     episodes: EpisodesSpec = field(default_factory=EpisodesSpec)
     video: VideoSpec = field(default_factory=VideoSpec)
     preprocess: Preprocess = field(default_factory=Preprocess)
@@ -165,6 +195,11 @@ class ConvertSpec:
         if self.sync.lookup not in LOOKUPS:
             problems.append(f"[sync] lookup = {self.sync.lookup!r}; allowed: "
                             f"{', '.join(LOOKUPS)}")
+        if self.topics.action_mode not in ACTION_MODES:
+            problems.append(f"[topics] action_mode = {self.topics.action_mode!r}; allowed: "
+                            f"{', '.join(ACTION_MODES)}")
+        if not self.images.depth_max_m > 0:
+            problems.append(f"[images] depth_max_m = {self.images.depth_max_m} must be > 0")
         e = self.episodes
         if e.gap_s < 0 or e.max_frames < 0 or e.min_frames < 1 or e.stride < 1:
             problems.append("[episodes] needs gap_s >= 0, max_frames >= 0, min_frames >= 1, "
@@ -240,8 +275,13 @@ class ConvertSpec:
         d = self.to_dict()
         lines = [f"name = {_toml(d['name'])}", f"domain = {_toml(d['domain'])}"]
         for key in (*_SECTIONS, "preprocess"):
-            lines += ["", f"[{key}]"]
-            lines += [f"{k} = {_toml(v)}" for k, v in d[key].items()]
+            later = LATER_KEYS.get(key, ())
+            defaults = dataclasses.asdict(_SECTIONS[key]()) if key in _SECTIONS else {}
+            items = [(k, v) for k, v in d[key].items()
+                     if k not in later or v != defaults[k]]
+            if items or not later:
+                lines += ["", f"[{key}]"]
+                lines += [f"{k} = {_toml(v)}" for k, v in items]
         for p in self.preprocess.files():
             digest = hashlib.sha256(p.read_bytes()).hexdigest() if p.exists() else "missing"
             lines.append(f"# file {p.name} sha256 {digest}")

@@ -1,9 +1,12 @@
-"""ROS image messages → uint8 arrays (H, W, 3) RGB or (H, W, 1) mono.
+"""ROS and Foxglove image messages → uint8 arrays (H, W, 3) RGB or (H, W, 1) mono.
 
-``sensor_msgs/Image`` of the common encodings (8- and 16-bit mono, RGB/BGR with or without
-alpha, the four Bayer patterns, YUV 4:2:2) and ``sensor_msgs/CompressedImage`` (PNG, JPEG, and
-whatever else OpenCV decodes). 16-bit images keep their high byte. Errors name the encoding
-and what is supported.
+``sensor_msgs/Image`` and ``foxglove.RawImage`` of the common encodings (8- and 16-bit mono,
+RGB/BGR with or without alpha, the four Bayer patterns, YUV 4:2:2, ``16UC1``/``32FC1`` depth),
+``sensor_msgs/CompressedImage`` and ``foxglove.CompressedImage`` (PNG, JPEG, and whatever else
+OpenCV decodes) and ``compressedDepth`` (PNG). 16-bit intensity images keep their high byte;
+depth (``16UC1`` in millimetres, ``32FC1`` in metres) becomes mono with 0 at the camera and
+255 at ``depth_max_m``, and 0 where the depth is unknown (0, NaN, infinite). Errors name the
+encoding and what is supported.
 """
 
 from __future__ import annotations
@@ -14,17 +17,16 @@ import cv2
 import numpy as np
 
 from vpa.errors import ConvertError
+from vpa.ingest.msgtypes import COMPRESSED_IMAGE_TYPES, IMAGE_TYPES, RAW_IMAGE_TYPES, canonical
 
-RAW_IMAGE_TYPE = "sensor_msgs/msg/Image"
-COMPRESSED_IMAGE_TYPE = "sensor_msgs/msg/CompressedImage"
-IMAGE_TYPES = (RAW_IMAGE_TYPE, COMPRESSED_IMAGE_TYPE)
+DEPTH_MAX_M = 4.0
+"""The depth shown as 255 when a spec does not say ([images] depth_max_m)."""
 
 # encoding → (channels in the message, bytes per channel, OpenCV conversion to RGB or None)
 _ENCODINGS: dict[str, tuple[int, int, int | None]] = {
     "mono8": (1, 1, None),
     "8UC1": (1, 1, None),
     "mono16": (1, 2, None),
-    "16UC1": (1, 2, None),
     "rgb8": (3, 1, None),
     "bgr8": (3, 1, cv2.COLOR_BGR2RGB),
     "8UC3": (3, 1, cv2.COLOR_BGR2RGB),  # OpenCV's convention for untyped 3-channel images
@@ -44,31 +46,47 @@ _ENCODINGS: dict[str, tuple[int, int, int | None]] = {
     "yuv422_yuy2": (2, 1, cv2.COLOR_YUV2RGB_YUY2),
     "yuyv": (2, 1, cv2.COLOR_YUV2RGB_YUY2),
 }
-ENCODINGS = tuple(_ENCODINGS)
+# depth encoding → (numpy dtype of a little-endian pixel, metres per unit)
+_DEPTHS: dict[str, tuple[str, float]] = {"16UC1": ("<u2", 1e-3), "32FC1": ("<f4", 1.0)}
+ENCODINGS = (*_ENCODINGS, *_DEPTHS)
 """The ``sensor_msgs/Image`` encodings :func:`decode_raw` supports."""
+COMPRESSED_FORMATS = ("jpeg", "png", "16UC1; compressedDepth png",
+                      "32FC1; compressedDepth png")
+"""The ``CompressedImage`` formats :func:`decode_compressed` supports (and what else OpenCV
+decodes)."""
+
+
+def depth_to_mono(depth_m: np.ndarray, depth_max_m: float) -> np.ndarray:
+    """Depth in metres (H, W) → uint8 (H, W, 1): 0 m → 0, ``depth_max_m`` and beyond → 255,
+    unknown (0, NaN, infinite, negative) → 0."""
+    d = np.asarray(depth_m, dtype=np.float32)
+    known = np.isfinite(d) & (d > 0)
+    scaled = np.where(known, d, 0.0) * np.float32(255.0 / depth_max_m) + np.float32(0.5)
+    return np.clip(scaled, 0, 255).astype(np.uint8)[:, :, None]
 
 
 def decode_raw(height: int, width: int, encoding: str, step: int, is_bigendian: int,
-               data: Any) -> np.ndarray:
+               data: Any, depth_max_m: float = DEPTH_MAX_M) -> np.ndarray:
     """Pixels of a ``sensor_msgs/Image`` as uint8 (H, W, 3) RGB or (H, W, 1) mono.
+
+    Args:
+        height / width / encoding / step / is_bigendian / data: the message's fields.
+        depth_max_m: for depth encodings, the depth shown as 255.
 
     Raises:
         ConvertError: unknown encoding, or ``data`` too short for the declared size.
     """
+    if encoding in _DEPTHS:
+        dtype, unit_m = _DEPTHS[encoding]
+        rows = _rows(data, height, width, 1, int(dtype[2]), step, encoding)
+        pix = rows.view(dtype.replace("<", ">") if is_bigendian else dtype)  # (H, W)
+        return depth_to_mono(pix.astype(np.float32) * np.float32(unit_m), depth_max_m)
     spec = _ENCODINGS.get(encoding)
     if spec is None:
         raise ConvertError(f"image encoding {encoding!r} is not supported; "
                            f"supported: {', '.join(ENCODINGS)}")
     channels, depth, code = spec
-    buf = np.frombuffer(data, dtype=np.uint8) if not isinstance(data, np.ndarray) else data
-    row = width * channels * depth
-    if height < 1 or width < 1 or step < row or buf.size < step * (height - 1) + row:
-        raise ConvertError(f"{encoding} image {width}x{height} (step {step}) has "
-                           f"{buf.size} data bytes; expected {step * height}")
-    if buf.size >= step * height:  # the usual case: a plain view, no copy
-        rows = buf[: step * height].reshape(height, step)[:, :row]
-    else:  # the last row's padding is missing
-        rows = np.lib.stride_tricks.as_strided(buf, shape=(height, row), strides=(step, 1))
+    rows = _rows(data, height, width, channels, depth, step, encoding)
     if depth == 2:
         pix = rows.view(">u2" if is_bigendian else "<u2")  # (H, W*C)
         img = (pix >> 8).astype(np.uint8)
@@ -81,18 +99,63 @@ def decode_raw(height: int, width: int, encoding: str, step: int, is_bigendian: 
     return np.ascontiguousarray(img)
 
 
-def decode_compressed(fmt: str, data: Any) -> np.ndarray:
-    """Pixels of a ``sensor_msgs/CompressedImage`` (PNG, JPEG, ...) as uint8 RGB or mono.
+def _rows(data: Any, height: int, width: int, channels: int, depth: int, step: int,
+          encoding: str) -> np.ndarray:
+    """The pixel bytes (H, W*C*depth) of a raw image, without the row padding."""
+    buf = np.frombuffer(data, dtype=np.uint8) if not isinstance(data, np.ndarray) else data
+    row = width * channels * depth
+    if height < 1 or width < 1 or step < row or buf.size < step * (height - 1) + row:
+        raise ConvertError(f"{encoding} image {width}x{height} (step {step}) has "
+                           f"{buf.size} data bytes; expected {step * height}")
+    if buf.size >= step * height:  # the usual case: a plain view, no copy
+        rows = buf[: step * height].reshape(height, step)[:, :row]
+    else:  # the last row's padding is missing
+        rows = np.lib.stride_tricks.as_strided(buf, shape=(height, row), strides=(step, 1))
+    return np.ascontiguousarray(rows)
+
+
+def decode_compressed(fmt: str, data: Any, depth_max_m: float = DEPTH_MAX_M) -> np.ndarray:
+    """Pixels of a ``CompressedImage`` (PNG, JPEG, ``compressedDepth`` PNG) as uint8 RGB or
+    mono.
+
+    Args:
+        fmt: the message's ``format`` (``jpeg``, ``png``, ``16UC1; compressedDepth png``...).
+        data: the compressed bytes.
+        depth_max_m: for ``compressedDepth``, the depth shown as 255.
 
     Raises:
-        ConvertError: the bytes do not decode.
+        ConvertError: an unsupported format, or bytes that do not decode.
     """
     buf = np.frombuffer(data, dtype=np.uint8) if not isinstance(data, np.ndarray) else data
+    if "compressedDepth" in fmt:
+        return _decode_compressed_depth(fmt, buf, depth_max_m)
     img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED) if buf.size else None
     if img is None:
         raise ConvertError(f"compressed image (format {fmt!r}, {buf.size} bytes) does not "
-                           "decode; formats OpenCV reads (png, jpeg, ...) are supported")
+                           f"decode; supported formats: {', '.join(COMPRESSED_FORMATS)}")
     return from_cv2(img)
+
+
+def _decode_compressed_depth(fmt: str, buf: np.ndarray, depth_max_m: float) -> np.ndarray:
+    """image_transport's compressedDepth: a 12-byte header (int32 format, float32 quantisation
+    a, b), then a 16-bit PNG of millimetres (16UC1) or of quantised inverse depth (32FC1:
+    depth = a / (v - b), v = 0 unknown)."""
+    parts = [p.strip() for p in fmt.split(";")]
+    encoding = parts[0] if len(parts) > 1 else ""
+    if "rvl" in fmt or encoding not in _DEPTHS:
+        raise ConvertError(f"compressed image format {fmt!r} is not supported; supported "
+                           f"formats: {', '.join(COMPRESSED_FORMATS)}")
+    img = cv2.imdecode(buf[12:], cv2.IMREAD_UNCHANGED) if buf.size > 12 else None
+    if img is None or img.dtype != np.uint16 or img.ndim != 2:
+        raise ConvertError(f"compressedDepth image (format {fmt!r}, {buf.size} bytes) does not "
+                           "decode to a 16-bit PNG after its 12-byte header")
+    if encoding == "16UC1":
+        return depth_to_mono(img.astype(np.float32) * np.float32(1e-3), depth_max_m)
+    quant_a, quant_b = np.frombuffer(buf[4:12].tobytes(), "<f4")
+    v = img.astype(np.float32)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        depth = np.where(v > 0, quant_a / (v - quant_b), 0.0)
+    return depth_to_mono(depth, depth_max_m)
 
 
 def from_cv2(img: np.ndarray) -> np.ndarray:
@@ -112,18 +175,20 @@ def from_cv2(img: np.ndarray) -> np.ndarray:
     raise ConvertError(f"image with {img.shape[2]} channels is not supported")
 
 
-def decode_image(msgtype: str, msg: Any) -> np.ndarray:
-    """A deserialised image message of ``msgtype`` → uint8 (H, W, 3) RGB or (H, W, 1) mono.
+def decode_image(msgtype: str, msg: Any, depth_max_m: float = DEPTH_MAX_M) -> np.ndarray:
+    """A deserialised image message of ``msgtype`` (any spelling) → uint8 (H, W, 3) RGB or
+    (H, W, 1) mono.
 
     Raises:
         ConvertError: ``msgtype`` is not an image type, or the image does not decode.
     """
-    if msgtype == RAW_IMAGE_TYPE:
+    name = canonical(msgtype)
+    if name in RAW_IMAGE_TYPES:
         return decode_raw(int(msg.height), int(msg.width), str(msg.encoding), int(msg.step),
-                          int(msg.is_bigendian), msg.data)
-    if msgtype == COMPRESSED_IMAGE_TYPE:
-        return decode_compressed(str(msg.format), msg.data)
-    raise ConvertError(f"{msgtype} is not an image type; use one of {IMAGE_TYPES}")
+                          int(getattr(msg, "is_bigendian", 0)), msg.data, depth_max_m)
+    if name in COMPRESSED_IMAGE_TYPES:
+        return decode_compressed(str(msg.format), msg.data, depth_max_m)
+    raise ConvertError(f"{msgtype} is not an image type; use one of {', '.join(IMAGE_TYPES)}")
 
 
 def read_image_file(path: str) -> np.ndarray:

@@ -1,5 +1,9 @@
 """ROS bags → episodes: ROS1 ``.bag``, ROS2 bags (sqlite3 or mcap storage; a bag directory or a
-single ``.db3``/``.mcap`` file), all read through ``rosbags.highlevel.AnyReader``.
+single ``.db3``/``.mcap`` file), read through ``rosbags.highlevel.AnyReader``; MCAP files with
+protobuf or JSON channels (Foxglove's image schemas) through
+:class:`~vpa.ingest.mcap_source.McapSource`. A folder that is not a bag is the bags in it.
+Type names are compared in their canonical spelling (:mod:`vpa.ingest.msgtypes`), so
+``sensor_msgs/Image`` of a ROS 1 or Dashing bag is ``sensor_msgs/msg/Image``.
 
     spec = ConvertSpec.from_file("recorders/rope-pr2.toml")
     report = convert_rosbag(["pokes.bag"], spec, "datasets/rope")
@@ -8,8 +12,14 @@ One bag at a time, messages in bag-time order: every ``stride``-th image of the 
 decoded, checked to have the bag's one size, preprocessed and becomes a frame; actions and
 states are matched to frames by bag time, past-only, within ``[sync] max_age_s`` (see
 :class:`~vpa.ingest.convert_spec.SyncSpec`); a message on the reset topic, a time gap or a
-frame count ends an episode. Each episode's sync report (frames, matched, dropped, max skew)
-is kept in ``facts.extra['sync']``. Log times of the episode's messages are the bag times.
+frame count ends an episode (none of them: the whole bag is one). With ``action_mode`` delta
+(the default for ``Pose``/``PoseStamped``) the action at step t is the change of the pose from
+frame t to frame t+1. Each episode's sync report (frames, matched, dropped, max skew) is kept
+in ``facts.extra['sync']``. Log times of the episode's messages are the bag times.
+
+A labelled episode always has its actions: one to which no action message syncs is refused
+(the error carries its sync report), and so is a conversion whose every episode is shorter
+than ``[episodes] min_frames``.
 
 Bad input is reported as one :class:`~vpa.errors.ConvertError` line: a missing topic (listing
 the bag's topics), a message type that is not an image / has no numbers / has no definition, a
@@ -19,6 +29,7 @@ episodes completed before it are whole and stay (a rerun skips them).
 
 from __future__ import annotations
 
+import dataclasses
 import struct
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
@@ -39,7 +50,7 @@ from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
 
 from vpa.constants import STREAM_LABELLED
-from vpa.data.fields import NumericFields
+from vpa.data.fields import NumericFields, delta, has_numbers
 from vpa.errors import ConvertError, SpecError
 from vpa.ingest.convert import (
     ConvertReport,
@@ -50,13 +61,9 @@ from vpa.ingest.convert import (
     publish,
 )
 from vpa.ingest.convert_spec import ConvertSpec
-from vpa.ingest.ros_images import (
-    COMPRESSED_IMAGE_TYPE,
-    IMAGE_TYPES,
-    RAW_IMAGE_TYPE,
-    decode_image,
-    decode_raw,
-)
+from vpa.ingest.mcap_source import McapSource, is_foreign_mcap
+from vpa.ingest.msgtypes import ACTION_TYPES, IMAGE_TYPES, POSE_TYPES, RAW_IMAGE, canonical
+from vpa.ingest.ros_images import decode_image, decode_raw
 from vpa.log.metadata import EpisodeFacts
 
 
@@ -85,7 +92,8 @@ def convert_rosbag(bags: Sequence[str | Path], spec: ConvertSpec, out: str | Pat
 
     Args:
         bags: ROS1 ``.bag`` files, ROS2 bag folders, or single ``.db3``/``.mcap`` files.
-        spec: the conversion spec (``[topics] image`` is required).
+        spec: the conversion spec (without ``[topics] image``: the first bag's one image
+            topic).
         out: the dataset folder (created if missing).
         progress: called with the number of messages read since the last call.
         workers: threads that decode and preprocess images while the bag is read (0: do it
@@ -95,27 +103,151 @@ def convert_rosbag(bags: Sequence[str | Path], spec: ConvertSpec, out: str | Pat
         What was written and what was there already.
 
     Raises:
-        SpecError: the spec maps no image topic.
-        ConvertError: bad input (see the module docstring).
+        ConvertError: bad input (see the module docstring), no image topic given and not
+            exactly one in the first bag.
     """
+    paths = expand_bags(bags)
     if not spec.topics.image:
-        raise SpecError("no image topic: set [topics] image in the spec or pass --image-topic")
+        spec = dataclasses.replace(spec, topics=dataclasses.replace(
+            spec.topics, image=_only_image_topic(paths)))
     folder = prepare_out(out)
-    report = ConvertReport(out=str(folder))
-    for bag in bags:
-        _BagConversion(Path(bag), spec, folder, report, progress, max(0, workers)).run()
+    report = ConvertReport(out=str(folder), min_frames=spec.episodes.min_frames)
+    for bag in paths:
+        _BagConversion(bag, spec, folder, report, progress, max(0, workers)).run()
+    if not report.episodes and report.too_short:
+        lengths = ", ".join(str(n) for n in report.too_short_frames[:10])
+        where = str(paths[0]) if len(paths) == 1 else f"{len(paths)} bags"
+        what = (f"its one episode has {lengths} frame(s)" if report.too_short == 1 else
+                f"its {report.too_short} episodes have {lengths} frames")
+        raise ConvertError(f"{where}: nothing converted: {what}, fewer than the minimum of "
+                           f"{spec.episodes.min_frames} for an episode ([episodes] min_frames, "
+                           "--min-frames)")
     return report
 
 
-def bag_topics(bag: str | Path) -> dict[str, tuple[str, int]]:
-    """Topic → (message type, message count) of a bag.
+def _only_image_topic(paths: Sequence[Path]) -> str:
+    """The image topic of the first bag when it has exactly one.
+
+    Raises:
+        SpecError: no bag given.
+        ConvertError: it has no image topic, or several.
+    """
+    if not paths:
+        raise SpecError("no bag to convert")
+    with _open(paths[0]) as reader:
+        topics = sorted(reader.topics.items())
+    images = [name for name, info in topics if canonical(info.msgtype or "") in IMAGE_TYPES]
+    if len(images) == 1:
+        return images[0]
+    listing = ", ".join(f"{name} ({info.msgtype})" for name, info in topics) or "none"
+    if not images:
+        raise ConvertError(f"{paths[0]}: no image topic (types {', '.join(IMAGE_TYPES)}); "
+                           f"the bag's topics are: {listing}")
+    raise ConvertError(f"{paths[0]}: {len(images)} image topics ({', '.join(images)}); pick one "
+                       "with --image-topic ([topics] image)")
+
+
+_BAG_SUFFIXES = (".bag", ".db3", ".mcap")
+
+
+def expand_bags(bags: Sequence[str | Path]) -> list[Path]:
+    """The bags to convert: each path as it is, except that a folder that is not a ROS 2 bag
+    (no ``metadata.yaml``) stands for the bags in it (``.bag``/``.db3``/``.mcap`` files and
+    ROS 2 bag folders), sorted by name.
+
+    Raises:
+        ConvertError: a path does not exist, or a folder holds no bag.
+    """
+    out: list[Path] = []
+    for bag in bags:
+        p = Path(bag)
+        if not p.exists():
+            raise ConvertError(f"{p}: no such bag file or folder")
+        if not p.is_dir() or (p / "metadata.yaml").exists():
+            out.append(p)
+            continue
+        inner = sorted(q for q in p.iterdir()
+                       if (q.is_file() and q.suffix in _BAG_SUFFIXES)
+                       or (q.is_dir() and (q / "metadata.yaml").exists()))
+        if not inner:
+            names = ", ".join(sorted(q.name for q in p.iterdir())[:10]) or "nothing"
+            raise ConvertError(f"{p}: not a bag (no metadata.yaml) and no bag in it (.bag, "
+                               f".db3, .mcap files or ROS 2 bag folders); it holds {names}")
+        out += inner
+    return out
+
+
+@dataclass(frozen=True)
+class TopicListing:
+    """One topic of a bag, for ``--list-topics``.
+
+    Attributes:
+        topic / msgtype / count: the topic, its type as the bag spells it, its messages.
+        role: ``image`` (can be ``[topics] image``), ``action`` (a type robots command in),
+            ``numbers`` (other numeric messages: an action or state with ``action_fields``),
+            or empty.
+        detail: for an image topic, its first image (``640x480 bgr8``) or why it does not
+            decode.
+    """
+
+    topic: str
+    msgtype: str
+    count: int
+    role: str
+    detail: str = ""
+
+
+def list_topics(bag: str | Path) -> list[TopicListing]:
+    """Every topic of a bag and what it can serve as (images decode their first message).
 
     Raises:
         ConvertError: the bag does not open.
     """
-    with _open(Path(bag)) as reader:
-        return {name: (info.msgtype or "?", info.msgcount)
-                for name, info in sorted(reader.topics.items())}
+    path = Path(bag)
+    out = []
+    with _open(path) as reader:
+        fielddefs = getattr(reader.typestore, "fielddefs", {})
+        for name, info in sorted(reader.topics.items()):
+            msgtype = info.msgtype or "?"
+            kind = canonical(msgtype)
+            detail = ""
+            if kind in IMAGE_TYPES:
+                role = "image"
+                detail = _first_image(path, reader, name, msgtype) if info.msgcount else ""
+            elif kind in ACTION_TYPES:
+                role = "action"
+            elif has_numbers(fielddefs, kind) or has_numbers(fielddefs, msgtype):
+                role = "numbers"
+            else:
+                role = ""
+            out.append(TopicListing(name, msgtype, info.msgcount, role, detail))
+    return out
+
+
+def _first_image(path: Path, reader: Any, topic: str, msgtype: str) -> str:
+    """``640x480 bgr8`` of a topic's first image, or why it does not decode."""
+    conns = [c for c in reader.connections if c.topic == topic]
+    try:
+        for _, _, raw in reader.messages(connections=conns):
+            msg = reader.deserialize(raw, _typestore_name(reader, msgtype))
+            img = decode_image(msgtype, msg)
+            how = getattr(msg, "encoding", "") or getattr(msg, "format", "")
+            return f"{img.shape[1]}x{img.shape[0]} {how}".strip()
+    except ConvertError as exc:
+        return f"does not decode: {exc}"
+    except _READ_ERRORS as exc:
+        return f"does not read: {type(exc).__name__}: {exc}"
+    return ""
+
+
+def _typestore_name(reader: Any, msgtype: str) -> str:
+    """The name a reader's typestore knows ``msgtype`` by (its canonical spelling, for bags
+    that spell it otherwise)."""
+    types = reader.typestore.types
+    if msgtype in types:
+        return msgtype
+    name = canonical(msgtype)
+    return name if name in types else msgtype
 
 
 @lru_cache(maxsize=2)
@@ -125,13 +257,15 @@ def _typestore(ros1: bool) -> Typestore:
 
 
 @contextmanager
-def _open(path: Path) -> Iterator[AnyReader]:
-    """An open AnyReader on one bag; every way it fails to open is a ConvertError."""
+def _open(path: Path) -> Iterator[Any]:
+    """An open reader (AnyReader, or McapSource for a protobuf/JSON MCAP file) on one bag;
+    every way it fails to open is a ConvertError."""
     if not path.exists():
         raise ConvertError(f"{path}: no such bag file or folder")
     store = _typestore(path.suffix == ".bag")
     try:
-        reader = AnyReader([path], default_typestore=store)
+        reader: Any = (McapSource(path) if is_foreign_mcap(path)
+                       else AnyReader([path], default_typestore=store))
         reader.open()
     except _OPEN_ERRORS as exc:
         text = str(exc)
@@ -194,6 +328,8 @@ class _BagConversion:
         self.gap_ns = round(spec.episodes.gap_s * 1e9)
         t = spec.topics
         self.actions = NumericFields(t.action, t.action_fields) if t.action else None
+        self.delta = False  # set from the action topic's type when the bag is open
+        self.poses: dict[int, _Latest] = {}  # step → the latest pose at its frame (delta mode)
         self.states = NumericFields(t.state, t.state_fields) if t.state else None
         self.latest_action = _Latest()
         self.latest_state = _Latest()
@@ -212,7 +348,9 @@ class _BagConversion:
         with _open(self.path) as reader:
             self.reader = reader
             self.ros1 = not reader.is2
+            self.foreign = isinstance(reader, McapSource)
             conns = self._connections(reader)
+            self.names = {c.msgtype: _typestore_name(reader, c.msgtype) for c in conns}
             if self.workers > 0:
                 self.pool = ThreadPoolExecutor(self.workers, thread_name_prefix="vpa-convert")
             try:
@@ -258,25 +396,36 @@ class _BagConversion:
                   e.reset_topic: "[episodes] reset_topic"}
         wanted.pop("", None)
         listing = ", ".join(f"{name} ({info.msgtype})" for name, info in sorted(topics.items()))
+        images = [name for name, info in sorted(topics.items())
+                  if canonical(info.msgtype or "") in IMAGE_TYPES]
         for topic, key in wanted.items():
             if topic not in topics:
-                raise ConvertError(f"{self.path}: no topic {topic!r} ({key}); the bag's topics "
-                                   f"are: {listing or 'none'}")
+                hint = (f"its image topics are {', '.join(images)}" if images
+                        else "it has no image topic")
+                raise ConvertError(f"{self.path}: no topic {topic!r} ({key}); {hint}; the "
+                                   f"bag's topics are: {listing or 'none'}")
         for topic in (t.image, t.context):
-            if topic and topics[topic].msgtype not in IMAGE_TYPES:
-                raise ConvertError(f"{self.path}: {topic} has type {topics[topic].msgtype}; an "
-                                   f"image topic must be one of {', '.join(IMAGE_TYPES)}")
+            msgtype = topics[topic].msgtype or "?" if topic else ""
+            if topic and canonical(msgtype) not in IMAGE_TYPES:
+                hint = (f"its image topics are {', '.join(images)}" if images
+                        else "the bag has no image topic")
+                raise ConvertError(f"{self.path}: {topic} has type {msgtype}, not an image "
+                                   f"type ({', '.join(IMAGE_TYPES)}); {hint}")
         for topic in (t.image, t.action, t.state, t.context):
             msgtype = topics[topic].msgtype if topic else None
-            if topic and msgtype not in reader.typestore.types:
+            if topic and _typestore_name(reader, msgtype or "") not in reader.typestore.types:
                 raise ConvertError(f"{self.path}: {topic} has message type {msgtype!r}, which "
                                    "the bag has no definition for and vpa does not know; "
                                    "record the bag with message definitions")
+        if t.action:
+            kind = canonical(topics[t.action].msgtype or "")
+            mode = t.action_mode
+            self.delta = mode == "delta" or (mode == "auto" and kind in POSE_TYPES)
         return [c for c in reader.connections if c.topic in wanted]
 
     def _deserialize(self, raw: Any, msgtype: str, topic: str, t: int) -> Any:
         try:
-            return self.reader.deserialize(raw, msgtype)
+            return self.reader.deserialize(raw, self.names.get(msgtype, msgtype))
         except _READ_ERRORS as exc:
             raise ConvertError(f"{self.path}: a {msgtype} message on {topic} at {t} ns does not "
                                f"deserialise ({type(exc).__name__}: {exc}); the bag is "
@@ -320,13 +469,12 @@ class _BagConversion:
                 "images must all have one size (split the bag, or convert each part)")
 
     def _decode(self, msgtype: str, raw: Any, topic: str, t: int) -> np.ndarray:
-        if msgtype == RAW_IMAGE_TYPE:
+        depth_max_m = self.spec.images.depth_max_m
+        if not self.foreign and canonical(msgtype) == RAW_IMAGE:
             fields = _parse_raw_image(memoryview(raw), self.ros1)
             if fields is not None:  # the fast path: no copy of the pixels
-                return decode_raw(*fields)
-        elif msgtype != COMPRESSED_IMAGE_TYPE:
-            raise ConvertError(f"{msgtype} is not an image type")
-        return decode_image(msgtype, self._deserialize(raw, msgtype, topic, t))
+                return decode_raw(*fields, depth_max_m=depth_max_m)
+        return decode_image(msgtype, self._deserialize(raw, msgtype, topic, t), depth_max_m)
 
     def _preprocess(self, img: np.ndarray, topic: str, t: int) -> np.ndarray:
         try:
@@ -382,7 +530,11 @@ class _BagConversion:
         self.last_time = t
         self._submit(msgtype, t, raw, self.images_seen - 1)
         self.sync.frames += 1
-        if self.actions is not None:
+        if self.actions is not None and self.delta:
+            la = self.latest_action
+            if la.values is not None and 0 <= t - la.time_ns <= self.max_age_ns:
+                self.poses[step] = la
+        elif self.actions is not None:
             target = step - 1 if self.spec.sync.lookup == "next_frame" else step
             if target >= 0:
                 self._match_action(buf, target, t)
@@ -404,7 +556,24 @@ class _BagConversion:
         self.sync.used.add(la.serial)
 
     # --- episodes ------------------------------------------------------------------------------
+    def _pose_deltas(self, buf: EpisodeBuffer) -> None:
+        """Actions of a pose stream: the change of the pose from each frame to the next."""
+        assert self.actions is not None
+        names = self.actions.names
+        for step in range(len(buf) - 1):
+            a, b = self.poses.get(step), self.poses.get(step + 1)
+            if a is None or b is None or a.values is None or b.values is None:
+                self.sync.dropped += 1
+                continue
+            buf.actions[step] = (b.time_ns, delta(names, a.values, b.values))
+            self.sync.matched += 1
+            self.sync.used.update((a.serial, b.serial))
+            skew = max(buf.times_ns[step] - a.time_ns, buf.times_ns[step + 1] - b.time_ns)
+            self.sync.max_skew_ns = max(self.sync.max_skew_ns, skew)
+        self.poses = {}
+
     def _drop_episode(self) -> None:
+        self.poses = {}
         for _, _, fut in self.pending:
             fut.cancel()
         self.pending.clear()
@@ -418,8 +587,11 @@ class _BagConversion:
         self._drain(0)
         buf, self.buf = self.buf, None
         try:
+            if self.actions is not None and self.delta:
+                self._pose_deltas(buf)
             if len(buf) < self.spec.episodes.min_frames:
                 self.report.too_short += 1
+                self.report.too_short_frames.append(len(buf))
                 return
             self._publish(buf)
         finally:
@@ -428,14 +600,24 @@ class _BagConversion:
     def _publish(self, buf: EpisodeBuffer) -> None:
         spec = self.spec
         eid = episode_id("rosbag", self.spec_sha, self.index, buf.digest())
-        sync = self.sync.report(self.max_age_ns, spec.sync.lookup)
+        sync = self.sync.report(self.max_age_ns, "delta" if self.delta else spec.sync.lookup)
         if spec.stream != STREAM_LABELLED:
             sync = {"frames": self.sync.frames}
+        elif not buf.actions:
+            s = self.sync
+            raise ConvertError(
+                f"{self.path}: episode {self.index} ({len(buf)} frames, bag time "
+                f"{buf.times_ns[0]}..{buf.times_ns[-1]} ns) would be labelled without a single "
+                f"action: sync matched {s.matched}, dropped {s.dropped}, "
+                f"{s.received} {spec.topics.action} message(s) during it, max age "
+                f"{spec.sync.max_age_s} s; raise [sync] max_age_s (--max-age-s), or check "
+                "--action-topic")
         assert buf.shape is not None  # a buffer has at least one frame
         facts = EpisodeFacts(
             episode_id=eid, stream=spec.stream, domain=spec.domain,
             source=f"rosbag:{self.path.name}", spec_name=spec.name, spec_sha256=self.spec_sha,
-            action_names=self.actions.names if self.actions is not None else (),
+            action_names=(tuple(f"delta.{n}" for n in self.actions.names) if self.delta
+                          else self.actions.names) if self.actions is not None else (),
             state_names=self.states.names if self.states is not None else (),
             image_shape=buf.shape, created_ns=buf.times_ns[0],
             extra={"sync": sync, "bag": str(self.path), "episode_index": self.index,
