@@ -152,7 +152,15 @@ def expected_image(i: int, encoding: str, width: int = 80, height: int = 60,
     if encoding in BAYER:
         return img, cv2.cvtColor(mosaic(img, BAYER[encoding]), getattr(
             cv2, f"COLOR_Bayer{BAYER[encoding]}2RGB"))
+    if encoding == "compressed-jpeg":  # lossy: what a decoder makes of the published bytes
+        return img, cv2.imdecode(_jpeg(img), cv2.IMREAD_COLOR)[:, :, ::-1]
     return img, img
+
+
+def _jpeg(img: np.ndarray) -> np.ndarray:
+    ok, buf = cv2.imencode(".jpg", img[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, 95])
+    assert ok
+    return buf
 
 
 def image_msg(store: Typestore, ros1: bool, img: np.ndarray, encoding: str, t: int,
@@ -174,8 +182,7 @@ def image_msg(store: Typestore, ros1: bool, img: np.ndarray, encoding: str, t: i
             "sensor_msgs/msg/CompressedImage"](header=header, format="png",
                                                 data=buf.ravel())
     if encoding == "compressed-jpeg":
-        ok, buf = cv2.imencode(".jpg", img[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, 95])
-        assert ok
+        buf = _jpeg(img)
         return "sensor_msgs/msg/CompressedImage", store.types[
             "sensor_msgs/msg/CompressedImage"](header=header, format="jpeg",
                                                 data=buf.ravel())
@@ -374,3 +381,123 @@ def write_video(path: Path, frames: int, width: int = 80, height: int = 60,
 def files_of(folder: Path) -> list[str]:
     """Names of the files directly in ``folder``, sorted (to check what a run left)."""
     return sorted(p.name for p in folder.iterdir()) if folder.exists() else []
+
+
+# --- MCAP files of Foxglove schemas (protobuf, JSON) ---------------------------------------------
+
+FOXGLOVE_ENCODINGS = ("rgb8", "bgr8", "mono8", "16UC1", "compressed", "compressed-jpeg")
+"""What :func:`make_foxglove_mcap` writes: ``foxglove.RawImage`` in an encoding, or
+``foxglove.CompressedImage`` (PNG, JPEG)."""
+
+_FOXGLOVE_FIELDS = {  # Foxglove's schemas (foxglove/schemas): field, number, protobuf type
+    "CompressedImage": (("timestamp", 1, "timestamp"), ("frame_id", 4, "string"),
+                        ("data", 2, "bytes"), ("format", 3, "string")),
+    "RawImage": (("timestamp", 1, "timestamp"), ("frame_id", 7, "string"),
+                 ("width", 2, "fixed32"), ("height", 3, "fixed32"), ("encoding", 4, "string"),
+                 ("step", 5, "fixed32"), ("data", 6, "bytes")),
+}
+
+
+def foxglove_descriptor(name: str) -> bytes:
+    """The serialised ``FileDescriptorSet`` of ``foxglove.<name>``, as Foxglove writes it in
+    an MCAP schema."""
+    from google.protobuf import descriptor_pb2, timestamp_pb2
+
+    fds = descriptor_pb2.FileDescriptorSet()
+    ts = fds.file.add()
+    timestamp_pb2.DESCRIPTOR.CopyToProto(ts)
+    fd = fds.file.add(name=f"foxglove/{name}.proto", package="foxglove", syntax="proto3",
+                      dependency=["google/protobuf/timestamp.proto"])
+    msg = fd.message_type.add(name=name)
+    F = descriptor_pb2.FieldDescriptorProto
+    kinds = {"string": F.TYPE_STRING, "bytes": F.TYPE_BYTES, "fixed32": F.TYPE_FIXED32}
+    for field_name, number, kind in _FOXGLOVE_FIELDS[name]:
+        if kind == "timestamp":
+            msg.field.add(name=field_name, number=number, type=F.TYPE_MESSAGE,
+                          type_name=".google.protobuf.Timestamp", label=F.LABEL_OPTIONAL)
+        else:
+            msg.field.add(name=field_name, number=number, type=kinds[kind],
+                          label=F.LABEL_OPTIONAL)
+    return fds.SerializeToString()
+
+
+def _foxglove_fields(img: np.ndarray, encoding: str, t: int) -> tuple[str, dict[str, Any]]:
+    stamp = {"sec": t // 10**9, "nsec": t % 10**9}
+    if encoding.startswith("compressed"):
+        if encoding == "compressed-jpeg":
+            fmt, buf = "jpeg", _jpeg(img)
+        else:
+            ok, buf = cv2.imencode(".png", img[:, :, ::-1])
+            fmt = "png"
+            assert ok
+        return "CompressedImage", {"timestamp": stamp, "frame_id": "cam", "format": fmt,
+                                   "data": buf.tobytes()}
+    h, w = img.shape[:2]
+    if encoding == "16UC1":
+        data = np.round(img * 1000).astype("<u2").view(np.uint8)
+    else:
+        data = {"rgb8": img, "bgr8": img[:, :, ::-1], "mono8": img[:, :, :1]}[encoding]
+    data = np.ascontiguousarray(data).reshape(h, -1)
+    return "RawImage", {"timestamp": stamp, "frame_id": "cam", "width": w, "height": h,
+                        "encoding": encoding, "step": data.shape[1], "data": data.tobytes()}
+
+
+def make_foxglove_mcap(path: Path, *, message_encoding: str = "protobuf",
+                       encoding: str = "compressed", frames: int = 4, width: int = 80,
+                       height: int = 60, compressed_chunks: bool = True) -> Bag:
+    """An MCAP file (no ROS) of ``frames`` Foxglove images on :data:`IMAGE_TOPIC`, in
+    ``protobuf`` or ``json`` (schema ``jsonschema``, bytes as base64), as Foxglove writes
+    them.
+
+    Args:
+        encoding: one of :data:`FOXGLOVE_ENCODINGS`.
+        compressed_chunks: zstd chunks (else uncompressed: the messages' bytes are in the
+            file as they are).
+    """
+    import base64
+    import json
+
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+    from mcap.writer import CompressionType, Writer
+
+    path = path.with_suffix(".mcap")
+    out = Bag(path, [], [], encoding=encoding)
+    name = "CompressedImage" if encoding.startswith("compressed") else "RawImage"
+    with path.open("wb") as f:
+        w = Writer(f, compression=CompressionType.ZSTD if compressed_chunks
+                   else CompressionType.NONE)
+        w.start(profile="", library="vpa-tests")
+        if message_encoding == "protobuf":
+            schema = foxglove_descriptor(name)
+            pool = descriptor_pool.DescriptorPool()
+            for fd in descriptor_pb2.FileDescriptorSet.FromString(schema).file:
+                pool.Add(fd)
+            cls = message_factory.GetMessageClass(pool.FindMessageTypeByName(f"foxglove.{name}"))
+            sid = w.register_schema(f"foxglove.{name}", "protobuf", schema)
+        else:
+            props = {f: {"type": "object" if k == "timestamp" else
+                         "integer" if k == "fixed32" else "string"}
+                     for f, _, k in _FOXGLOVE_FIELDS[name]}
+            props["data"]["contentEncoding"] = "base64"
+            schema = json.dumps({"title": f"foxglove.{name}", "type": "object",
+                                 "properties": props}).encode()
+            sid = w.register_schema(f"foxglove.{name}", "jsonschema", schema)
+        cid = w.register_channel(IMAGE_TOPIC, message_encoding, sid)
+        for i in range(frames):
+            t = T0_NS + i * PERIOD_NS
+            src, want = expected_image(i, encoding, width, height)
+            _, fields = _foxglove_fields(src, encoding, t)
+            if message_encoding == "protobuf":
+                stamp = fields.pop("timestamp")
+                msg = cls(**fields)
+                msg.timestamp.seconds, msg.timestamp.nanos = stamp["sec"], stamp["nsec"]
+                data = msg.SerializeToString()
+            else:
+                fields["data"] = base64.b64encode(fields["data"]).decode()
+                data = json.dumps(fields).encode()
+            w.add_message(cid, log_time=t, data=data, publish_time=t)
+            out.frames.append(want)
+            out.sources.append(src)
+            out.times_ns.append(t)
+        w.finish()
+    return out

@@ -22,6 +22,7 @@ from tqdm import tqdm
 from vpa.errors import ConvertError
 from vpa.ingest.convert import ConvertReport
 from vpa.ingest.convert_spec import ConvertSpec
+from vpa.log.inspect import format_sync
 
 NAME = "convert"
 HELP = "Import ROS1/ROS2 bags or videos (file or camera) as episodes of a dataset folder."
@@ -107,14 +108,13 @@ def resolve_spec(args: argparse.Namespace) -> ConvertSpec:
 
 def _summary(report: ConvertReport) -> str:
     lines = [f"  {e.episode_id}  {e.frames:6d} frames  {e.status}"
-             + (f"  sync {e.sync['matched']}/{e.sync['frames']} matched, "
-                f"max skew {e.sync['max_skew_ns'] / 1e6:.1f} ms"
-                if "matched" in e.sync else "")
+             + (f"  sync: {format_sync(e.sync)}" if "matched" in e.sync else "")
              for e in report.episodes[:50]]
     if len(report.episodes) > 50:
         lines.append(f"  ... and {len(report.episodes) - 50} more")
     lines.append(f"{report.written} episode(s) written, {report.existing} already there, "
-                 f"{report.too_short} too short (fewer than {report.min_frames} frames); {report.frames} frames from "
+                 f"{report.too_short} too short (fewer than {report.min_frames} frames); "
+                 f"{report.frames} frames from "
                  f"{report.messages} messages into {report.out}"
                  + (" (stopped by Ctrl-C)" if report.interrupted else ""))
     return "\n".join(lines)

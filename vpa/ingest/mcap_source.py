@@ -40,7 +40,7 @@ def is_foreign_mcap(path: Path) -> bool:
     try:
         with path.open("rb") as f:
             summary = make_reader(f).get_summary()
-    except Exception:  # noqa: BLE001 - any failure: not ours to judge, rosbags reports it
+    except Exception:  # any failure: not ours to judge, rosbags reports it
         return False
     if summary is None:
         return False
@@ -150,7 +150,7 @@ def _decoder(encoding: str, schema: Any, path: Path, topic: str) -> Any:
         def parse(raw: bytes) -> Any:
             try:
                 return cls.FromString(raw)
-            except Exception as exc:  # noqa: BLE001 - protobuf's DecodeError, reported as bad bytes
+            except Exception as exc:  # protobuf's DecodeError, reported as bad bytes
                 raise ValueError(f"protobuf {name} does not parse ({exc})") from exc
 
         return parse
@@ -182,7 +182,7 @@ def _protobuf_class(schema: Any, path: Path, topic: str) -> Any:
         for fd in fds.file:
             pool.Add(fd)
         return message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
-    except Exception as exc:  # noqa: BLE001 - protobuf raises many kinds for a bad schema
+    except Exception as exc:  # protobuf raises many kinds for a bad schema
         raise ConvertError(f"{path}: the protobuf schema {schema.name!r} of {topic} does not "
                            f"load ({type(exc).__name__}: {exc})") from exc
 

@@ -412,9 +412,9 @@ class _BagConversion:
                 raise ConvertError(f"{self.path}: {topic} has type {msgtype}, not an image "
                                    f"type ({', '.join(IMAGE_TYPES)}); {hint}")
         for topic in (t.image, t.action, t.state, t.context):
-            msgtype = topics[topic].msgtype if topic else None
-            if topic and _typestore_name(reader, msgtype or "") not in reader.typestore.types:
-                raise ConvertError(f"{self.path}: {topic} has message type {msgtype!r}, which "
+            declared = topics[topic].msgtype if topic else None
+            if topic and _typestore_name(reader, declared or "") not in reader.typestore.types:
+                raise ConvertError(f"{self.path}: {topic} has message type {declared!r}, which "
                                    "the bag has no definition for and vpa does not know; "
                                    "record the bag with message definitions")
         if t.action:

@@ -70,7 +70,8 @@ class _VideoConversion:
         self.spec, self.out, self.progress = spec, out, progress
         self.spec_text = spec.to_toml()
         self.spec_sha = spec.sha256
-        self.report = ConvertReport(out=str(out), sources=[str(source)])
+        self.report = ConvertReport(out=str(out), sources=[str(source)],
+                                    min_frames=spec.episodes.min_frames)
         self.buf: EpisodeBuffer | None = None
         self.index = 0
         self.gap_ns = round(spec.episodes.gap_s * 1e9)

@@ -78,6 +78,7 @@ class EpisodeInfo:
     status: str  # complete / recovered / incomplete / partial
     steps: int  # from the status record, else highest step + 1
     frames: int  # messages on /observation/image
+    sync: dict[str, Any] = field(default_factory=dict)  # a converted episode's sync report
 
 
 @dataclass(frozen=True)
@@ -130,6 +131,8 @@ class FileInfo:
     def to_json(self) -> dict[str, Any]:
         """A JSON-ready dict (counts spelled out for scripts)."""
         out = asdict(self)
+        if out["episode"] is not None and not out["episode"]["sync"]:
+            del out["episode"]["sync"]  # only converted episodes have a sync report
         out.update(duration_s=self.duration_s, schema_count=len(self.schemas),
                    channel_count=len(self.channels), attachment_count=len(self.attachments),
                    metadata_count=len(self.metadata), chunked=self.layout.chunks > 0,
@@ -290,8 +293,9 @@ def _episode(p: Path, s: Scan, is_partial: bool) -> tuple[EpisodeInfo | None, st
         steps = max((m.sequence for m in s.messages), default=-1) + 1
     image_ids = {c.id for c in s.channels.values() if c.topic == TOPIC_IMAGE}
     frames = sum(1 for m in s.messages if m.channel_id in image_ids)
+    sync = facts.extra.get("sync") if isinstance(facts.extra, dict) else None
     return EpisodeInfo(facts.episode_id, facts.stream, facts.domain, facts.source, status,
-                       steps, frames), ""
+                       steps, frames, dict(sync) if isinstance(sync, dict) else {}), ""
 
 
 def _layout(data: bytes) -> Layout:
@@ -435,6 +439,16 @@ def table(headers: tuple[str, ...], rows: list[tuple[Any, ...]], indent: str = "
     return "\n".join([line(list(headers))] + [line(r) for r in cells])
 
 
+def format_sync(sync: dict[str, Any]) -> str:
+    """A converted episode's sync report in a line: actions matched to frames, dropped, the
+    largest age of a matched action and the limit."""
+    if "matched" not in sync:
+        return f"{sync.get('frames', '?')} frames, no actions"
+    return (f"{sync['matched']} action(s) matched to {sync.get('frames', '?')} frames, "
+            f"{sync.get('dropped', 0)} dropped, max age {sync.get('max_skew_ns', 0) / 1e6:.1f} ms "
+            f"(limit {sync.get('max_age_ns', 0) / 1e6:.1f} ms, {sync.get('lookup', '?')})")
+
+
 def format_file(info: FileInfo) -> str:
     """The readable report of one file."""
     lay = info.layout
@@ -454,6 +468,8 @@ def format_file(info: FileInfo) -> str:
     if ep is not None:
         lines.append(f"episode     {ep.id}: stream {ep.stream}, domain {ep.domain}, source "
                      f"{ep.source}, status {ep.status}, {ep.steps} steps ({ep.frames} frames)")
+        if ep.sync:
+            lines.append(f"sync        {format_sync(ep.sync)}")
         if info.partial:
             lines.append(f"            an unfinished recording, not data: run `vpa recover "
                          f"{info.path}`")
