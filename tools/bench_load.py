@@ -14,11 +14,11 @@ Everything runs pinned to one CPU core (torch and OpenCV with one thread), best 
     from the page-cached frame cache, in samples/s (one sample = an (o, o') pair), against the
     ceiling: the same batches gathered from a plain in-memory uint8 array of the same frames
     and converted the same way (and gather-only) — target warm >= 0.5× ceiling.
-(c) rosbag: ``convert_rosbag`` messages/s against ``AnyReader`` reading (and deserialising)
-    the same bag: VGA rgb8 images + Float32MultiArray actions at 30 Hz, ROS1 / ROS2 sqlite3 /
-    ROS2 mcap — target >= 0.6×; a JPEG CompressedImage bag for information. Both on one core
-    (``workers=0``), and ``workers=1`` (one thread preprocessing while the bag is read) with
-    every core allowed.
+(c) conversion: ``convert_rosbag`` messages/s against ``AnyReader`` reading (and
+    deserialising) the same bag — target >= 0.8× — and against AnyReader also decoding every
+    image: VGA rgb8 or JPEG images + Float32MultiArray actions at 30 Hz, in ROS1 / ROS2
+    sqlite3 / ROS2 mcap. On one core (``workers=0``), and with the ``vpa convert`` default of
+    worker threads (decoding and preprocessing while the bag is read) and every core allowed.
 
 Datasets: ``sim`` = two-block frames from the simulator (flat renders, ~300 B PNG), ``camera``
 = textured synthetic frames (~5-9 KB PNG, like converted camera images).
@@ -297,49 +297,80 @@ def write_vga_bag(path: Path, storage: str, frames: int, encoding: str = "rgb8")
 
 
 def bench_rosbag(work: Path, frames: int, repeat: int) -> dict[str, Any]:
+    """Conversion against rosbags' AnyReader on the same bag, for every bag kind (ROS 1,
+    ROS 2 sqlite3, ROS 2 mcap) with raw rgb8 and JPEG images: messages/s of AnyReader reading
+    and deserialising every message (the target's baseline), of AnyReader also decoding each
+    image to pixels (what any converter must do), and of ``convert_rosbag`` on this core
+    (``workers=0``) and with the CLI's default worker threads and every core allowed."""
     from rosbags.highlevel import AnyReader
 
     from vpa.ingest.convert_spec import ConvertSpec, TopicsSpec
     from vpa.ingest.preprocess import Preprocess
-    from vpa.ingest.rosbag import convert_rosbag
+    from vpa.ingest.ros_images import decode_image
+    from vpa.ingest.rosbag import convert_rosbag, default_workers
 
     spec = ConvertSpec(
         topics=TopicsSpec(image="/camera/image_raw", action="/action"),
         preprocess=Preprocess.from_dict({"steps": [
             {"op": "crop", "x": 80, "y": 0, "width": 480, "height": 480}]}))
-    out: dict[str, Any] = {}
-    for storage, encoding in (("ros1", "rgb8"), ("sqlite3", "rgb8"), ("mcap", "rgb8"),
-                              ("sqlite3", "jpeg")):
-        bag = work / (f"{storage}-{encoding}" + (".bag" if storage == "ros1" else ""))
-        n = write_vga_bag(bag, storage, frames, encoding)
+    workers = default_workers(len(ALL_CORES))
+    out: dict[str, Any] = {"workers": workers, "cores": len(ALL_CORES)}
+    for storage in ("ros1", "sqlite3", "mcap"):
+        for encoding in ("rgb8", "jpeg"):
+            bag = work / (f"{storage}-{encoding}" + (".bag" if storage == "ros1" else ""))
+            n = write_vga_bag(bag, storage, frames, encoding)
 
-        def read(bag: Path = bag) -> int:
-            count = 0
-            with AnyReader([bag]) as r:
-                for conn, _, raw in r.messages():
-                    r.deserialize(raw, conn.msgtype)
-                    count += 1
-            return count
+            def read(bag: Path = bag, decode: bool = False) -> int:
+                count = 0
+                with AnyReader([bag]) as r:
+                    for conn, _, raw in r.messages():
+                        msg = r.deserialize(raw, conn.msgtype)
+                        if decode and "Image" in conn.msgtype:
+                            decode_image(conn.msgtype, msg)
+                        count += 1
+                return count
 
-        def convert(bag: Path = bag, workers: int = 0) -> int:
-            dest = work / "converted"
-            shutil.rmtree(dest, ignore_errors=True)
-            return convert_rosbag([bag], spec, dest, workers=workers).messages
+            def convert(bag: Path = bag, workers: int = 0) -> int:
+                dest = work / "converted"
+                shutil.rmtree(dest, ignore_errors=True)
+                return convert_rosbag([bag], spec, dest, workers=workers).messages
 
-        m, m2 = read(), convert()  # (also fills the page cache)
-        assert m == m2 == n
-        t = best_interleaved({"read": read, "convert": convert,
-                              "convert1": all_cores(partial(convert, bag, 1))}, repeat)
-        t_r, t_c, t_c1 = t["read"], t["convert"], t["convert1"]
-        out[f"{storage}-{encoding}"] = {
-            "messages": n, "bag_mb": round(sum(f.stat().st_size for f in (
-                [bag] if bag.is_file() else bag.iterdir())) / 2**20, 1),
-            "anyreader_msgs_per_s": n / t_r, "convert_msgs_per_s": n / t_c,
-            "convert_over_anyreader": t_r / t_c,
-            "convert_1_worker_msgs_per_s": n / t_c1,
-            "convert_1_worker_over_anyreader": t_r / t_c1}
-        shutil.rmtree(bag, ignore_errors=True) if bag.is_dir() else bag.unlink()
+            m, m2 = read(), convert()  # (also fills the page cache)
+            assert m == m2 == n
+            t = best_interleaved({"read": read, "read_decode": partial(read, bag, True),
+                                  "convert": convert,
+                                  "convert_w": all_cores(partial(convert, bag, workers))},
+                                 repeat)
+            out[f"{storage}-{encoding}"] = {
+                "messages": n, "bag_mb": round(sum(f.stat().st_size for f in (
+                    [bag] if bag.is_file() else bag.iterdir())) / 2**20, 1),
+                "anyreader_msgs_per_s": n / t["read"],
+                "anyreader_decode_msgs_per_s": n / t["read_decode"],
+                "convert_msgs_per_s": n / t["convert"],
+                "convert_over_anyreader": t["read"] / t["convert"],
+                "convert_over_anyreader_decode": t["read_decode"] / t["convert"],
+                "convert_workers_msgs_per_s": n / t["convert_w"],
+                "convert_workers_over_anyreader": t["read"] / t["convert_w"],
+                "convert_workers_over_anyreader_decode": t["read_decode"] / t["convert_w"]}
+            shutil.rmtree(bag, ignore_errors=True) if bag.is_dir() else bag.unlink()
     return out
+
+
+def print_conversion(r: dict[str, Any]) -> None:
+    """The conversion table: ratios against AnyReader (target >= 0.8)."""
+    w = r["workers"]
+    print(f"conversion (VGA, {r['cores']} cores)  AnyReader msg/s  +decode msg/s  "
+          f"convert msg/s  /AnyReader (>= 0.8)  /+decode  workers={w} msg/s  /AnyReader  "
+          "/+decode")
+    for name, d in r.items():
+        if not isinstance(d, dict):
+            continue
+        print(f"{name:24}  {d['anyreader_msgs_per_s']:15.0f}  "
+              f"{d['anyreader_decode_msgs_per_s']:13.0f}  {d['convert_msgs_per_s']:13.0f}  "
+              f"{d['convert_over_anyreader']:19.2f}  {d['convert_over_anyreader_decode']:8.2f}  "
+              f"{d['convert_workers_msgs_per_s']:{len(str(w)) + 14}.0f}  "
+              f"{d['convert_workers_over_anyreader']:10.2f}  "
+              f"{d['convert_workers_over_anyreader_decode']:8.2f}")
 
 
 # --- main ----------------------------------------------------------------------------------------
@@ -401,13 +432,7 @@ def print_table(r: dict[str, Any]) -> None:
     if "sim" in r:
         print_datasets(r)
     if "rosbag" in r:
-        print("rosbag (VGA)      AnyReader msg/s  convert msg/s  ratio (>= 0.6)  "
-              "workers=1, all cores: msg/s  ratio")
-        for name, d in r["rosbag"].items():
-            print(f"{name:16}  {d['anyreader_msgs_per_s']:15.0f}  {d['convert_msgs_per_s']:13.0f}"
-                  f"  {d['convert_over_anyreader']:14.2f}  "
-                  f"{d['convert_1_worker_msgs_per_s']:27.0f}  "
-                  f"{d['convert_1_worker_over_anyreader']:.2f}")
+        print_conversion(r["rosbag"])
     print()
 
 

@@ -58,9 +58,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                     help="value: the message's numbers; delta: their change from frame to "
                          "frame; auto (default): delta for Pose/PoseStamped")
     rb.add_argument("--max-age-s", type=float, help="largest action age at its frame (s)")
-    rb.add_argument("--workers", type=int, default=1,
+    rb.add_argument("--workers", type=int,
                     help="threads decoding/preprocessing images while the bag is read "
-                         "(default 1; 0: none)")
+                         "(default: the cores but one, 1 to 4; 0: none)")
     rb.add_argument("--list-topics", action="store_true",
                     help="print each bag's topics and types, convert nothing")
     _common(rb, out_required=False)
@@ -146,10 +146,11 @@ def run(args: argparse.Namespace) -> int:
     unit = "msg" if args.kind == "rosbag" else "frame"
     with tqdm(unit=unit, disable=None, file=sys.stderr, leave=False) as bar:
         if args.kind == "rosbag":
-            from vpa.ingest.rosbag import convert_rosbag
+            from vpa.ingest.rosbag import convert_rosbag, default_workers
 
+            workers = default_workers() if args.workers is None else args.workers
             report = convert_rosbag(args.bags, spec, args.out, progress=bar.update,
-                                    workers=args.workers)
+                                    workers=workers)
         else:
             from vpa.ingest.video import convert_video, parse_source
 

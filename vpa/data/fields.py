@@ -63,6 +63,8 @@ class NumericFields:
         self.names: tuple[str, ...] = ()
         self._index: list[int] | None = None
         self._all: tuple[str, ...] = ()
+        self._plan: list[tuple[tuple[str, ...], int]] | None = None
+        self._planned = False
 
     def __call__(self, msg: Any) -> np.ndarray:
         """The vector (float64) of one message.
@@ -71,6 +73,10 @@ class NumericFields:
             ConvertError: the message has no numbers, a selected path matches nothing, or
                 its fields differ from the first message's.
         """
+        if self._plan is not None:
+            fast = self._read_plan(msg, self._plan)
+            if fast is not None:
+                return fast
         pairs = flatten(msg)
         names = tuple(n for n, _ in pairs)
         if self._index is None:
@@ -83,7 +89,30 @@ class NumericFields:
         assert self._index is not None
         values = np.fromiter((pairs[i][1] for i in self._index), dtype=np.float64,
                              count=len(self._index))
+        if not self._planned:
+            self._plan, self._planned = _plan(msg), True
         return values
+
+    def _read_plan(self, msg: Any, plan: list[tuple[tuple[str, ...], int]]
+                   ) -> np.ndarray | None:
+        """The vector through the plan of the first message (None: the message differs from
+        it; the caller then takes the slow path, which reports how)."""
+        parts: list[np.ndarray] = []
+        for attrs, size in plan:
+            v = msg
+            for a in attrs:
+                v = getattr(v, a, None)
+            if size < 0:
+                if not isinstance(v, (bool, int, float, np.number)):
+                    return None
+                parts.append(np.array([v], np.float64))
+            else:
+                if not isinstance(v, np.ndarray) or v.size != size:
+                    return None
+                parts.append(v.ravel().astype(np.float64))
+        values = np.concatenate(parts) if parts else np.zeros(0)
+        assert self._index is not None
+        return values[self._index]
 
     def _bind(self, names: tuple[str, ...], msgtype: str) -> None:
         if not names:
@@ -103,6 +132,31 @@ class NumericFields:
         self._all = names
         self._index = index
         self.names = tuple(names[i] for i in index)
+
+
+def _plan(msg: Any) -> list[tuple[tuple[str, ...], int]] | None:
+    """How to read a message's numbers without walking it: (attribute path, array size or -1
+    for a scalar) per numeric field, in :func:`flatten` order; None when the message holds
+    lists of messages (their lengths may vary: those take the walk)."""
+    plan: list[tuple[tuple[str, ...], int]] = []
+
+    def walk(value: Any, attrs: tuple[str, ...]) -> bool:
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            if getattr(value, "__msgtype__", "") in SKIPPED_TYPES:
+                return True
+            return all(walk(getattr(value, f.name), (*attrs, f.name))
+                       for f in dataclasses.fields(value) if not f.name.startswith("__"))
+        if isinstance(value, np.ndarray):
+            if value.dtype.kind in "biuf":
+                plan.append((attrs, int(value.size)))
+            return True
+        if isinstance(value, (list, tuple)):
+            return all(isinstance(v, str) for v in value)  # strings carry no numbers
+        if isinstance(value, (bool, int, float, np.number)):
+            plan.append((attrs, -1))
+        return True
+
+    return plan if walk(msg, ()) else None
 
 
 _NUMERIC_BASES = {"bool", "byte", "char", "int8", "uint8", "int16", "uint16", "int32", "uint32",

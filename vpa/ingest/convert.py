@@ -59,8 +59,13 @@ class EpisodeBuffer:
     def __len__(self) -> int:
         return len(self.times_ns)
 
-    def add_frame(self, time_ns: int, image: np.ndarray) -> int:
+    def add_frame(self, time_ns: int, image: np.ndarray, png: bytes | None = None) -> int:
         """Append a preprocessed frame; returns its step.
+
+        Args:
+            time_ns: its log time.
+            image: the preprocessed frame.
+            png: its :func:`encode_png_fast` bytes, when a worker thread made them already.
 
         Raises:
             ConvertError: its shape differs from the episode's first frame.
@@ -71,7 +76,8 @@ class EpisodeBuffer:
         elif shape != self.shape:
             raise ConvertError(f"preprocessed frame {len(self)} is {shape}, earlier frames are "
                                f"{self.shape}")
-        png = encode_png_fast(image)
+        if png is None:
+            png = encode_png_fast(image)
         pos = self._store.tell()
         self._store.write(png)
         self._spans.append((pos, len(png)))

@@ -129,11 +129,33 @@ def decode_compressed(fmt: str, data: Any, depth_max_m: float = DEPTH_MAX_M) -> 
     buf = np.frombuffer(data, dtype=np.uint8) if not isinstance(data, np.ndarray) else data
     if "compressedDepth" in fmt:
         return _decode_compressed_depth(fmt, buf, depth_max_m)
+    if _is_colour_jpeg(buf):  # straight to RGB: the same pixels, no conversion pass
+        img = cv2.imdecode(buf, _IMREAD_RGB)
+        if img is not None:
+            return img
     img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED) if buf.size else None
     if img is None:
         raise ConvertError(f"compressed image (format {fmt!r}, {buf.size} bytes) does not "
                            f"decode; supported formats: {', '.join(COMPRESSED_FORMATS)}")
     return from_cv2(img)
+
+
+_IMREAD_RGB = getattr(cv2, "IMREAD_COLOR_RGB", -1)
+
+
+def _is_colour_jpeg(buf: np.ndarray) -> bool:
+    """A baseline or progressive JPEG of 3 components (its first SOF segment says so)."""
+    if _IMREAD_RGB < 0 or buf.size < 4 or buf[0] != 0xFF or buf[1] != 0xD8:
+        return False
+    data = buf.tobytes() if buf.size < 4096 else buf[:65536].tobytes()
+    pos = 2
+    while pos + 4 <= len(data) and data[pos] == 0xFF:
+        marker = data[pos + 1]
+        length = int.from_bytes(data[pos + 2 : pos + 4], "big")
+        if marker in (0xC0, 0xC1, 0xC2):  # SOF0/1/2: precision, height, width, components
+            return pos + 9 < len(data) and data[pos + 9] == 3
+        pos += 2 + length
+    return False
 
 
 def _decode_compressed_depth(fmt: str, buf: np.ndarray, depth_max_m: float) -> np.ndarray:

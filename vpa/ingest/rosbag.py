@@ -30,6 +30,7 @@ episodes completed before it are whole and stay (a rerun skips them).
 from __future__ import annotations
 
 import dataclasses
+import os
 import struct
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
@@ -56,6 +57,7 @@ from vpa.ingest.convert import (
     ConvertReport,
     EpisodeBuffer,
     EpisodeResult,
+    encode_png_fast,
     episode_id,
     prepare_out,
     publish,
@@ -84,6 +86,7 @@ _READ_ERRORS: tuple[type[BaseException], ...] = (
 _OPEN_ERRORS: tuple[type[BaseException], ...] = (*_READ_ERRORS, FileNotFoundError)
 
 Progress = Callable[[int], None]
+_Frame = tuple[tuple[int, ...], np.ndarray, bytes]  # (decoded shape, preprocessed, PNG)
 
 
 def convert_rosbag(bags: Sequence[str | Path], spec: ConvertSpec, out: str | Path, *,
@@ -148,6 +151,16 @@ def _only_image_topic(paths: Sequence[Path]) -> str:
 
 
 _BAG_SUFFIXES = (".bag", ".db3", ".mcap")
+MAX_WORKERS = 4  # beyond this the reading thread is the bottleneck for VGA images
+
+
+def default_workers(cores: int | None = None) -> int:
+    """Worker threads for a conversion: every core but the reading one, at most
+    :data:`MAX_WORKERS`, at least 1 (``cores``: the cores this process may use)."""
+    if cores is None:
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
+            os.cpu_count() or 1)
+    return max(1, min(MAX_WORKERS, cores - 1))
 
 
 def expand_bags(bags: Sequence[str | Path]) -> list[Path]:
@@ -319,8 +332,7 @@ class _BagConversion:
         self.pool: ThreadPoolExecutor | None = None
         # frames submitted for decoding + preprocessing, not yet in the buffer, in order:
         # (bag time, image index, future of (raw shape, frame))
-        self.pending: deque[tuple[int, int, Future[tuple[tuple[int, ...], np.ndarray]]]] = (
-            deque())
+        self.pending: deque[tuple[int, int, Future[_Frame]]] = deque()
         self.last_time = 0
         self.spec_text = spec.to_toml()
         self.spec_sha = spec.sha256
@@ -482,10 +494,11 @@ class _BagConversion:
         except ConvertError as exc:
             raise ConvertError(f"{self.path}: {topic} at {t} ns: {exc}") from exc
 
-    def _frame(self, msgtype: str, t: int, raw: Any) -> tuple[tuple[int, ...], np.ndarray]:
-        """Decode and preprocess one image (runs in a worker thread)."""
+    def _frame(self, msgtype: str, t: int, raw: Any) -> _Frame:
+        """Decode, preprocess and PNG-encode one image (runs in a worker thread)."""
         img = self._image(msgtype, t, raw, self.spec.topics.image)
-        return img.shape, self._preprocess(img, self.spec.topics.image, t)
+        frame = self._preprocess(img, self.spec.topics.image, t)
+        return img.shape, frame, encode_png_fast(frame)
 
     def _submit(self, msgtype: str, t: int, raw: Any, index: int) -> None:
         if self.pool is not None:
@@ -503,10 +516,10 @@ class _BagConversion:
         """Move finished frames into the buffer, in order, until ``keep`` are pending."""
         while len(self.pending) > keep:
             t, index, fut = self.pending.popleft()
-            shape, frame = fut.result()
+            shape, frame, png = fut.result()
             self._check_size(shape, index, t)
             assert self.buf is not None  # frames are pending only inside an episode
-            self.buf.add_frame(t, frame)
+            self.buf.add_frame(t, frame, png)
 
     def _on_image(self, msgtype: str, t: int, raw: Any) -> None:
         self.images_seen += 1
