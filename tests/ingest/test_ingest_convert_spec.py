@@ -109,3 +109,21 @@ def test_bad_specs_name_the_file_the_key_and_the_allowed_values(tmp_path: Path, 
 def test_missing_spec_file(tmp_path: Path) -> None:
     with pytest.raises(SpecError, match="cannot read the spec"):
         ConvertSpec.from_file(tmp_path / "nope.toml")
+
+
+def test_keys_added_later_are_written_only_when_set(tmp_path: Path) -> None:
+    # specs that do not use them keep their canonical text, so their episodes keep their ids
+    plain = ConvertSpec().to_toml()
+    assert "action_mode" not in plain and "[images]" not in plain and "depth_max_m" not in plain
+    p = tmp_path / "s.toml"
+    p.write_text('[topics]\naction_mode = "delta"\n[images]\ndepth_max_m = 2.5\n')
+    spec = ConvertSpec.from_file(p)
+    text = spec.to_toml()
+    assert 'action_mode = "delta"' in text and "[images]\ndepth_max_m = 2.5" in text
+    again = tmp_path / "again.toml"
+    again.write_text(text)
+    assert ConvertSpec.from_file(again) == spec
+    with pytest.raises(SpecError, match=r"action_mode = 'sideways'; allowed: auto, value, delta"):
+        ConvertSpec.from_dict({"topics": {"action_mode": "sideways"}})
+    with pytest.raises(SpecError, match=r"\[images\] depth_max_m = 0.0 must be > 0"):
+        ConvertSpec.from_dict({"images": {"depth_max_m": 0}})

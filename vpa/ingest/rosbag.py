@@ -42,6 +42,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from mcap.exceptions import McapError
 from rosbags.highlevel import AnyReader
 from rosbags.highlevel.anyreader import AnyReaderError
 from rosbags.rosbag1 import ReaderError as Reader1Error
@@ -81,7 +82,8 @@ def _sqlite_errors() -> tuple[type[BaseException], ...]:
 
 
 _READ_ERRORS: tuple[type[BaseException], ...] = (
-    AnyReaderError, Reader1Error, Reader2Error, SerdeError, *_sqlite_errors(), struct.error,
+    AnyReaderError, Reader1Error, Reader2Error, SerdeError, McapError, *_sqlite_errors(),
+    struct.error,
     EOFError, OSError, ValueError, KeyError, IndexError, UnicodeDecodeError, RuntimeError)
 _OPEN_ERRORS: tuple[type[BaseException], ...] = (*_READ_ERRORS, FileNotFoundError)
 
@@ -151,7 +153,7 @@ def _only_image_topic(paths: Sequence[Path]) -> str:
 
 
 _BAG_SUFFIXES = (".bag", ".db3", ".mcap")
-MAX_WORKERS = 4  # beyond this the reading thread is the bottleneck for VGA images
+MAX_WORKERS = 4  # a cap, so that a conversion leaves cores to the rest of the machine
 
 
 def default_workers(cores: int | None = None) -> int:
