@@ -73,6 +73,7 @@ def test_every_image_encoding_in_every_bag_kind_frame_by_frame(tmp_path: Path, s
 @pytest.mark.parametrize("encoding", FOXGLOVE_ENCODINGS)
 def test_foxglove_images_in_mcap_frame_by_frame(tmp_path: Path, message_encoding: str,
                                                 encoding: str) -> None:
+    pytest.importorskip("google.protobuf")  # the writer builds Foxglove's schemas with it
     bag = make_foxglove_mcap(tmp_path / "fox", message_encoding=message_encoding,
                              encoding=encoding, frames=3, width=SIDE, height=SIDE)
     (listing,) = list_topics(bag.path)
@@ -84,7 +85,23 @@ def test_foxglove_images_in_mcap_frame_by_frame(tmp_path: Path, message_encoding
     assert [m.log_time_ns for m in ep.messages("/observation/image")] == bag.times_ns
 
 
+def test_foxglove_images_with_ros2_actions_in_one_file(tmp_path: Path) -> None:
+    pytest.importorskip("google.protobuf")
+    bag = make_foxglove_mcap(tmp_path / "fox", encoding="rgb8", frames=4, width=SIDE,
+                             height=SIDE, actions=True)
+    roles = {t.topic: t.role for t in list_topics(bag.path)}
+    assert roles == {IMAGE_TOPIC: "image", ACTION_TOPIC: "action"}
+    spec = ConvertSpec(topics=TopicsSpec(image=IMAGE_TOPIC, action=ACTION_TOPIC))
+    convert_rosbag([bag.path], spec, tmp_path / "out")
+    (ep,) = _episodes(tmp_path / "out")
+    _frames_match(ep, bag.frames)
+    assert ep.facts.action_names == _NAMES["twist"]
+    np.testing.assert_allclose(ep.actions()[1], np.stack(bag.actions))
+    assert [m.log_time_ns for m in ep.messages("/action")] == bag.action_times_ns
+
+
 def test_a_foxglove_file_with_a_bad_message_is_one_error(tmp_path: Path) -> None:
+    pytest.importorskip("google.protobuf")
     bag = make_foxglove_mcap(tmp_path / "fox", message_encoding="json", encoding="rgb8",
                              compressed_chunks=False)
     data = bag.path.read_bytes()

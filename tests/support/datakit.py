@@ -444,7 +444,8 @@ def _foxglove_fields(img: np.ndarray, encoding: str, t: int) -> tuple[str, dict[
 
 def make_foxglove_mcap(path: Path, *, message_encoding: str = "protobuf",
                        encoding: str = "compressed", frames: int = 4, width: int = 80,
-                       height: int = 60, compressed_chunks: bool = True) -> Bag:
+                       height: int = 60, compressed_chunks: bool = True,
+                       actions: bool = False) -> Bag:
     """An MCAP file (no ROS) of ``frames`` Foxglove images on :data:`IMAGE_TOPIC`, in
     ``protobuf`` or ``json`` (schema ``jsonschema``, bytes as base64), as Foxglove writes
     them.
@@ -453,6 +454,8 @@ def make_foxglove_mcap(path: Path, *, message_encoding: str = "protobuf",
         encoding: one of :data:`FOXGLOVE_ENCODINGS`.
         compressed_chunks: zstd chunks (else uncompressed: the messages' bytes are in the
             file as they are).
+        actions: also a ROS 2 ``geometry_msgs/msg/Twist`` channel (CDR, ``ros2msg`` schema)
+            on :data:`ACTION_TOPIC`, 30 ms after each frame but the last.
     """
     import base64
     import json
@@ -483,6 +486,11 @@ def make_foxglove_mcap(path: Path, *, message_encoding: str = "protobuf",
                                  "properties": props}).encode()
             sid = w.register_schema(f"foxglove.{name}", "jsonschema", schema)
         cid = w.register_channel(IMAGE_TOPIC, message_encoding, sid)
+        store = _store(False)
+        if actions:
+            text, _ = store.generate_msgdef("geometry_msgs/msg/Twist", ros_version=2)
+            tid = w.register_schema("geometry_msgs/msg/Twist", "ros2msg", text.encode())
+            aid = w.register_channel(ACTION_TOPIC, "cdr", tid)
         for i in range(frames):
             t = T0_NS + i * PERIOD_NS
             src, want = expected_image(i, encoding, width, height)
@@ -496,6 +504,13 @@ def make_foxglove_mcap(path: Path, *, message_encoding: str = "protobuf",
                 fields["data"] = base64.b64encode(fields["data"]).decode()
                 data = json.dumps(fields).encode()
             w.add_message(cid, log_time=t, data=data, publish_time=t)
+            if actions and i < frames - 1:
+                ta = t + 30_000_000
+                atype, amsg, value = action_msg(store, False, "twist", i, ta)
+                w.add_message(aid, log_time=ta, data=bytes(store.serialize_cdr(amsg, atype)),
+                              publish_time=ta)
+                out.action_times_ns.append(ta)
+                out.actions.append(value)
             out.frames.append(want)
             out.sources.append(src)
             out.times_ns.append(t)
