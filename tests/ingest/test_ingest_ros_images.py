@@ -92,3 +92,17 @@ def test_compressed_png_jpeg_and_garbage() -> None:
     assert np.abs(decode_compressed("jpeg", jpg.tobytes()).astype(int) - RGB).mean() < 8
     with pytest.raises(ConvertError, match="does not decode"):
         decode_compressed("jpeg", b"not an image")
+
+
+@pytest.mark.parametrize("sampling", ["411", "422", "444", "progressive"])
+def test_colour_jpeg_straight_to_rgb_is_the_same_pixels(sampling: str) -> None:
+    img = scene(3, 97, 61)
+    params = [cv2.IMWRITE_JPEG_QUALITY, 80]
+    if sampling == "progressive":
+        params += [cv2.IMWRITE_JPEG_PROGRESSIVE, 1]
+    else:
+        params += [cv2.IMWRITE_JPEG_SAMPLING_FACTOR,
+                   getattr(cv2, f"IMWRITE_JPEG_SAMPLING_FACTOR_{sampling}")]
+    _, jpg = cv2.imencode(".jpg", img[:, :, ::-1], params)
+    bgr = cv2.imdecode(jpg, cv2.IMREAD_UNCHANGED)
+    np.testing.assert_array_equal(decode_compressed("jpeg", jpg.tobytes()), bgr[:, :, ::-1])

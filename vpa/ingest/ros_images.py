@@ -140,7 +140,9 @@ def decode_compressed(fmt: str, data: Any, depth_max_m: float = DEPTH_MAX_M) -> 
     return from_cv2(img)
 
 
-_IMREAD_RGB = getattr(cv2, "IMREAD_COLOR_RGB", -1)
+# RGB straight from the decoder; EXIF orientation ignored, as IMREAD_UNCHANGED does
+_IMREAD_RGB = (cv2.IMREAD_COLOR_RGB | cv2.IMREAD_IGNORE_ORIENTATION
+               if hasattr(cv2, "IMREAD_COLOR_RGB") else -1)
 
 
 def _is_colour_jpeg(buf: np.ndarray) -> bool:
