@@ -301,7 +301,8 @@ def bench_rosbag(work: Path, frames: int, repeat: int) -> dict[str, Any]:
     ROS 2 sqlite3, ROS 2 mcap) with raw rgb8 and JPEG images: messages/s of AnyReader reading
     and deserialising every message (the target's baseline), of AnyReader also decoding each
     image to pixels (what any converter must do), and of ``convert_rosbag`` on this core
-    (``workers=0``) and with the CLI's default worker threads and every core allowed."""
+    (``workers=0``; also as a ratio of CPU time) and with the CLI's default worker threads and
+    every core allowed."""
     from rosbags.highlevel import AnyReader
 
     from vpa.ingest.convert_spec import ConvertSpec, TopicsSpec
@@ -341,6 +342,7 @@ def bench_rosbag(work: Path, frames: int, repeat: int) -> dict[str, Any]:
                                   "convert": convert,
                                   "convert_w": all_cores(partial(convert, bag, workers))},
                                  repeat)
+            cpu = best_cpu({"read": read, "convert": convert}, repeat)
             out[f"{storage}-{encoding}"] = {
                 "messages": n, "bag_mb": round(sum(f.stat().st_size for f in (
                     [bag] if bag.is_file() else bag.iterdir())) / 2**20, 1),
@@ -349,6 +351,7 @@ def bench_rosbag(work: Path, frames: int, repeat: int) -> dict[str, Any]:
                 "convert_msgs_per_s": n / t["convert"],
                 "convert_over_anyreader": t["read"] / t["convert"],
                 "convert_over_anyreader_decode": t["read_decode"] / t["convert"],
+                "convert_over_anyreader_cpu": cpu["read"] / cpu["convert"],
                 "convert_workers_msgs_per_s": n / t["convert_w"],
                 "convert_workers_over_anyreader": t["read"] / t["convert_w"],
                 "convert_workers_over_anyreader_decode": t["read_decode"] / t["convert_w"]}
@@ -356,18 +359,31 @@ def bench_rosbag(work: Path, frames: int, repeat: int) -> dict[str, Any]:
     return out
 
 
+def best_cpu(fns: dict[str, Callable[[], Any]], repeat: int) -> dict[str, float]:
+    """Best process CPU seconds of each function, interleaved (on a shared machine a steadier
+    measure than wall time of work in one thread)."""
+    times: dict[str, list[float]] = {k: [] for k in fns}
+    for _ in range(repeat):
+        for k, fn in fns.items():
+            t = time.process_time()
+            fn()
+            times[k].append(time.process_time() - t)
+    return {k: min(v) for k, v in times.items()}
+
+
 def print_conversion(r: dict[str, Any]) -> None:
     """The conversion table: ratios against AnyReader (target >= 0.8)."""
     w = r["workers"]
     print(f"conversion (VGA, {r['cores']} cores)  AnyReader msg/s  +decode msg/s  "
-          f"convert msg/s  /AnyReader (>= 0.8)  /+decode  workers={w} msg/s  /AnyReader  "
-          "/+decode")
+          f"convert msg/s  /AnyReader (>= 0.8)  CPU time  /+decode  workers={w} msg/s  "
+          "/AnyReader  /+decode")
     for name, d in r.items():
         if not isinstance(d, dict):
             continue
         print(f"{name:24}  {d['anyreader_msgs_per_s']:15.0f}  "
               f"{d['anyreader_decode_msgs_per_s']:13.0f}  {d['convert_msgs_per_s']:13.0f}  "
-              f"{d['convert_over_anyreader']:19.2f}  {d['convert_over_anyreader_decode']:8.2f}  "
+              f"{d['convert_over_anyreader']:19.2f}  {d['convert_over_anyreader_cpu']:8.2f}  "
+              f"{d['convert_over_anyreader_decode']:8.2f}  "
               f"{d['convert_workers_msgs_per_s']:{len(str(w)) + 14}.0f}  "
               f"{d['convert_workers_over_anyreader']:10.2f}  "
               f"{d['convert_workers_over_anyreader_decode']:8.2f}")
