@@ -106,3 +106,4 @@ def test_colour_jpeg_straight_to_rgb_is_the_same_pixels(sampling: str) -> None:
     _, jpg = cv2.imencode(".jpg", img[:, :, ::-1], params)
     bgr = cv2.imdecode(jpg, cv2.IMREAD_UNCHANGED)
     np.testing.assert_array_equal(decode_compressed("jpeg", jpg.tobytes()), bgr[:, :, ::-1])
+

@@ -2,6 +2,8 @@
 
     vpa convert rosbag pokes.bag --spec recorders/rope-pr2.toml --out datasets/rope
     vpa convert rosbag run1/ --image-topic /camera/image_raw --action-topic /poke --out DIR
+    vpa convert rosbag arm.bag --action-topic /joint_states --action-fields position --out DIR
+    vpa convert rosbag recordings/ --list-topics                   # image / action topics
     vpa convert video by_hand.mp4 --spec recorders/rope-video.toml --out datasets/rope
     vpa convert video 0 --domain rope --out datasets/rope           # camera 0, Ctrl-C ends
 
@@ -45,9 +47,12 @@ def _common(p: argparse.ArgumentParser, out_required: bool = True) -> None:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="kind", metavar="KIND", required=True)
     rb = sub.add_parser("rosbag", help="ROS1 .bag files, ROS2 bag folders, .db3/.mcap files",
-                        description="Convert ROS bags (read with rosbags' AnyReader).")
+                        description="Convert ROS 1 / ROS 2 bags (read with rosbags' AnyReader) "
+                                    "and Foxglove MCAP files (protobuf, JSON). A folder that is "
+                                    "not a bag stands for the bags in it.")
     rb.add_argument("bags", nargs="+", type=Path, help="bags to convert, one after the other")
-    rb.add_argument("--image-topic", help="camera topic (Image or CompressedImage)")
+    rb.add_argument("--image-topic", help="camera topic (Image, CompressedImage, Foxglove "
+                                          "images; default: the bag's only image topic)")
     rb.add_argument("--action-topic", help="action topic (labelled episodes)")
     rb.add_argument("--state-topic", help="numeric state topic")
     rb.add_argument("--reset-topic", help="a message here starts a new episode")
@@ -62,7 +67,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                     help="threads decoding/preprocessing images while the bag is read "
                          "(default: the cores but one, 1 to 4; 0: none)")
     rb.add_argument("--list-topics", action="store_true",
-                    help="print each bag's topics and types, convert nothing")
+                    help="print each bag's topics, types, counts and what they can serve as "
+                         "(image / action / numbers); convert nothing")
     _common(rb, out_required=False)
     vd = sub.add_parser("video", help="a video file or a camera index",
                         description="Convert a video file or camera into observation "

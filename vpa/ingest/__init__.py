@@ -2,8 +2,10 @@
 
     vpa.ingest.convert_spec   ConvertSpec: the TOML spec of a conversion
     vpa.ingest.preprocess     Preprocess: crop / background removal / one channel / 64×64
-    vpa.ingest.ros_images     ROS image messages (raw, compressed) → uint8 arrays
-    vpa.ingest.rosbag         convert_rosbag: ROS 1 / ROS 2 bags → episodes
+    vpa.ingest.msgtypes       message type names in every spelling; image and action types
+    vpa.ingest.ros_images     ROS / Foxglove image messages (raw, compressed, depth) → uint8
+    vpa.ingest.mcap_source    MCAP files of protobuf / JSON channels (Foxglove), read with mcap
+    vpa.ingest.rosbag         convert_rosbag: ROS 1 / ROS 2 bags, Foxglove MCAP → episodes
     vpa.ingest.video          convert_video: a video file or camera → observation episodes
     vpa.ingest.convert        the shared episode writing of every converter
 

@@ -9,8 +9,6 @@ the bag spells it next to the canonical names accepted.
 
 from __future__ import annotations
 
-from rosbags.typesys.msg import normalize_msgtype
-
 RAW_IMAGE = "sensor_msgs/msg/Image"
 COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
 FOXGLOVE_RAW_IMAGE = "foxglove.RawImage"
@@ -40,7 +38,11 @@ def canonical(msgtype: str) -> str:
     """
     if "/" not in msgtype:
         return msgtype
-    return normalize_msgtype(msgtype)
+    # as rosbags.typesys.msg.normalize_msgtype, without importing rosbags for a name
+    package, _, name = msgtype.rpartition("/")
+    if package.rpartition("/")[2] in ("msg", "action"):
+        return msgtype
+    return f"{package}/msg/{name}"
 
 
 def is_image(msgtype: str) -> bool:
