@@ -338,3 +338,31 @@ def test_scene_is_what_frames_hold() -> None:
     # the corpus compares against datakit's scene: make sure it is not constant
     a, b = scene(0, SIDE, SIDE), scene(1, SIDE, SIDE)
     assert a.std() > 20 and np.abs(a.astype(int) - b).max() > 0
+
+
+@pytest.mark.parametrize(("encoding", "schema_encoding", "match"), [
+    ("protobuf", "protobuf", r"the protobuf schema 'foxglove.RawImage' of /camera/image does "
+                             r"not load"),
+    ("flatbuffer", "flatbuffer", r"/camera/image is in 'flatbuffer' with a 'foxglove.RawImage' "
+                                 r"schema; this file's channels can be read in protobuf, json"),
+])
+def test_a_foxglove_channel_that_cannot_be_read_is_one_line(tmp_path: Path, encoding: str,
+                                                            schema_encoding: str,
+                                                            match: str) -> None:
+    pytest.importorskip("google.protobuf")
+    from mcap.writer import Writer
+
+    path = tmp_path / "bad.mcap"
+    with path.open("wb") as f:
+        w = Writer(f)
+        w.start(profile="", library="vpa-tests")
+        sid = w.register_schema("foxglove.RawImage", schema_encoding, b"not a schema")
+        cid = w.register_channel(IMAGE_TOPIC, encoding, sid)
+        for i in range(2):
+            w.add_message(cid, log_time=T0_NS + i, data=b"\x00", publish_time=T0_NS + i)
+        w.finish()
+    (image,) = list_topics(path)
+    assert image.role == "image" and image.detail.startswith("does not decode: ")
+    with pytest.raises(ConvertError, match=match) as info:
+        convert_rosbag([path], ConvertSpec(), tmp_path / "out")
+    assert "\n" not in str(info.value)

@@ -27,14 +27,16 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from vpa.errors import ConvertError
 
-FOREIGN_ENCODINGS = ("protobuf", "json")
-"""Message encodings that make an MCAP file one for :class:`McapSource`."""
+ROS2_SCHEMA_ENCODINGS = ("ros2msg", "ros2idl", "omgidl", "")
+"""Schema encodings rosbags reads in MCAP (with CDR messages); a file with any other channel
+is one for :class:`McapSource`."""
 _BYTES_FIELDS = ("data",)  # Foxglove JSON schemas give bytes as base64 strings
 
 
 def is_foreign_mcap(path: Path) -> bool:
-    """Whether ``path`` is one ``.mcap`` file with a protobuf or JSON channel (False when it
-    is anything else or does not read: rosbags then reports what is wrong)."""
+    """Whether ``path`` is one ``.mcap`` file with a channel rosbags does not read (protobuf,
+    JSON, ...; False when it is anything else or does not read: rosbags then reports what is
+    wrong)."""
     if path.suffix != ".mcap" or not path.is_file():
         return False
     try:
@@ -44,7 +46,12 @@ def is_foreign_mcap(path: Path) -> bool:
         return False
     if summary is None:
         return False
-    return any(c.message_encoding in FOREIGN_ENCODINGS for c in summary.channels.values())
+    for c in summary.channels.values():
+        schema = summary.schemas.get(c.schema_id)
+        if c.message_encoding != "cdr" or (schema is not None
+                                           and schema.encoding not in ROS2_SCHEMA_ENCODINGS):
+            return True
+    return False
 
 
 @dataclass(frozen=True)
@@ -87,7 +94,8 @@ class McapSource:
     def __init__(self, path: Path) -> None:
         self.path = path
         self._file: IO[bytes] | None = None
-        self._decoders: dict[int, Any] = {}
+        self._decoders: dict[int, Any] = {}  # built on first use: a bad schema of a channel
+        self._channels: dict[int, tuple[str, Any, str]] = {}  # not converted is no error
         self.connections: list[McapConnection] = []
         self.topics: dict[str, McapTopic] = {}
 
@@ -105,6 +113,7 @@ class McapSource:
         self._reader = make_reader(self._file)
         summary = self._reader.get_summary()
         if summary is None:
+            self.close()
             raise ConvertError(f"{self.path}: the MCAP file has no summary (truncated?)")
         counts = summary.statistics.channel_message_counts if summary.statistics else {}
         names = []
@@ -115,7 +124,7 @@ class McapSource:
             conn = McapConnection(cid, ch.topic, name, ch.message_encoding)
             self.connections.append(conn)
             self.topics[ch.topic] = McapTopic(name, counts.get(cid, 0))
-            self._decoders[cid] = _decoder(ch.message_encoding, schema, self.path, ch.topic)
+            self._channels[cid] = (ch.message_encoding, schema, ch.topic)
         self.typestore = _Types(names)
         self._by_type = {c.msgtype: c.id for c in self.connections}
 
@@ -138,7 +147,11 @@ class McapSource:
 
     def deserialize(self, raw: bytes, msgtype: str) -> Any:
         """A message of ``msgtype`` (a schema name of this file) as an object with fields."""
-        return self._decoders[self._by_type[msgtype]](raw)
+        cid = self._by_type[msgtype]
+        if cid not in self._decoders:
+            self._decoders[cid] = _decoder(*self._channels[cid][:2], self.path,
+                                           self._channels[cid][2])
+        return self._decoders[cid](raw)
 
 
 def _decoder(encoding: str, schema: Any, path: Path, topic: str) -> Any:
