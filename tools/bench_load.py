@@ -72,15 +72,16 @@ def best(fn: Callable[[], Any], repeat: int) -> tuple[float, Any]:
     return min(times), out
 
 
-def best_interleaved(fns: dict[str, Callable[[], Any]], repeat: int) -> dict[str, float]:
-    """Best wall time of each function, the functions taking turns (so that a load spike on
-    a shared machine hits all of them alike)."""
+def best_interleaved(fns: dict[str, Callable[[], Any]], repeat: int,
+                     clock: Callable[[], float] = time.perf_counter) -> dict[str, float]:
+    """Best wall time (or ``clock`` time) of each function, the functions taking turns (so
+    that a load spike on a shared machine hits all of them alike)."""
     times: dict[str, list[float]] = {k: [] for k in fns}
     for _ in range(repeat):
         for k, fn in fns.items():
-            t = time.perf_counter()
+            t = clock()
             fn()
-            times[k].append(time.perf_counter() - t)
+            times[k].append(clock() - t)
     return {k: min(v) for k, v in times.items()}
 
 
@@ -342,7 +343,9 @@ def bench_rosbag(work: Path, frames: int, repeat: int) -> dict[str, Any]:
                                   "convert": convert,
                                   "convert_w": all_cores(partial(convert, bag, workers))},
                                  repeat)
-            cpu = best_cpu({"read": read, "convert": convert}, repeat)
+            # CPU time: on a shared machine steadier than wall time for work in one thread
+            cpu = best_interleaved({"read": read, "convert": convert}, repeat,
+                                   clock=time.process_time)
             out[f"{storage}-{encoding}"] = {
                 "messages": n, "bag_mb": round(sum(f.stat().st_size for f in (
                     [bag] if bag.is_file() else bag.iterdir())) / 2**20, 1),
@@ -357,18 +360,6 @@ def bench_rosbag(work: Path, frames: int, repeat: int) -> dict[str, Any]:
                 "convert_workers_over_anyreader_decode": t["read_decode"] / t["convert_w"]}
             shutil.rmtree(bag, ignore_errors=True) if bag.is_dir() else bag.unlink()
     return out
-
-
-def best_cpu(fns: dict[str, Callable[[], Any]], repeat: int) -> dict[str, float]:
-    """Best process CPU seconds of each function, interleaved (on a shared machine a steadier
-    measure than wall time of work in one thread)."""
-    times: dict[str, list[float]] = {k: [] for k in fns}
-    for _ in range(repeat):
-        for k, fn in fns.items():
-            t = time.process_time()
-            fn()
-            times[k].append(time.process_time() - t)
-    return {k: min(v) for k, v in times.items()}
 
 
 def print_conversion(r: dict[str, Any]) -> None:
