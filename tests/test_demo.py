@@ -30,7 +30,7 @@ def test_demo_end_to_end_and_reuse(tmp_path: Path) -> None:
     methods = sorted(f["method"] for f in facts)
     assert methods == ["inverse-only"] * 2 + ["vpa"] * 8  # vpa[+graph][+final]
     for f in facts:  # VPA tracks with the tracker, from G's image of the observation
-        assert f["act_config"]["reconstruct_observation"] is True
+        assert f["act_config"]["reconstruct_observation"] == "on"
         assert f["models"]["inverse"]["path"] == str(Path(out["models"]["tracker"]).resolve())
         assert f["models"]["goal_inverse"]["path"] == str(Path(out["models"]["inverse"]).resolve())
     report = json.loads(Path(out["report"]["json"]).read_text())

@@ -64,8 +64,9 @@ from vpa.models.cigan import CIGAN
 from vpa.models.classifier import TransitionClassifier
 from vpa.models.registry import make_model
 from vpa.plan import AStarConfig, EncodeConfig, Encoding, PlanConfig, Planner, PlanResult
-from vpa.plan.astar import search
+from vpa.plan.astar import Prune, search
 from vpa.plan.decode import decode_paths, generate_pairs, reconstruct
+from vpa.plan.planner import PlannerKind
 from vpa.sim import make_env
 
 
@@ -227,7 +228,8 @@ def main() -> None:
             graph = LatentGraph.build(g, DatasetIndex.open(args.graph_dataset), GraphConfig())
             add("graph build", graph.build_seconds,
                 f"{graph.num_nodes} frames encoded, {graph.num_edges} edges; once per process")
-            gcfg = PlanConfig(planner="graph", samples=args.samples, waypoints=args.waypoints)
+            gcfg = PlanConfig(planner=PlannerKind.GRAPH, samples=args.samples,
+                              waypoints=args.waypoints)
             gplanner = Planner(g, gcfg, classifier=clf, domain="block-wall", graph=graph)
             t_g, rg = timed(lambda: gplanner.plan(start, goal), args.repeats)
             add("graph plan", t_g, f"{rg.search['expansions']} expansions, "
@@ -295,7 +297,7 @@ def main() -> None:
         # A random classifier scores everything alike (about 0.5 or below): check every
         # transition but prune none, so the timing includes the checks.
         threshold = 0.0 if kind == "random-init" else AStarConfig().prune_threshold
-        a_cfg = PlanConfig(planner="astar", samples=args.samples,
+        a_cfg = PlanConfig(planner=PlannerKind.ASTAR, samples=args.samples,
                            astar=AStarConfig(max_seconds=30.0, max_nodes=5000,
                                              prune_threshold=threshold,
                                              goal_radius=args.goal_radius))
@@ -332,7 +334,7 @@ def main() -> None:
         sweep = []
         for dist in args.sweep:
             for prune in ("lazy", "eager"):
-                cfg_s = AStarConfig(prune_threshold=0.0, prune=prune, max_nodes=5000,
+                cfg_s = AStarConfig(prune_threshold=0.0, prune=Prune(prune), max_nodes=5000,
                                     max_seconds=30.0)
                 t0 = time.perf_counter()
                 try:

@@ -38,7 +38,7 @@ import types
 import typing
 from collections.abc import Iterable, Mapping, Sequence
 from functools import cache
-from typing import Any, Self
+from typing import Any, ClassVar, Self
 
 from vpa.errors import SpecError
 
@@ -62,10 +62,22 @@ def bounded(default: Any = dataclasses.MISSING, *, ge: float | None = None,
 class Config:
     """Base of the frozen config dataclasses: dict round trip, overrides, validation.
 
-    Subclasses are ``@dataclass(frozen=True)`` and may implement :meth:`problems`.
+    Subclasses are ``@dataclass(frozen=True)`` and may implement :meth:`problems`; a config
+    with named presets sets ``PRESET_TABLE`` (name -> config) after the class body.
     """
 
+    PRESET_TABLE: ClassVar[Mapping[str, Any]] = {}
+
     def __post_init__(self) -> None:
+        # Lossless conversions first, so that ``PlanConfig(planner="astar")`` holds the enum
+        # member and ``(1, 2)`` a tuple, as ``from_dict`` gives them.
+        hints = _hints(type(self))
+        data = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}  # type: ignore[arg-type]
+        for name, value in data.items():
+            sub = type(self).field_config(name, data) if isinstance(value, Mapping) else None
+            coerced = _coerce(value, hints[name], name, sub)
+            if coerced is not value:
+                object.__setattr__(self, name, coerced)
         # Cross-field checks assume well-typed fields, so they run only when those pass.
         found = self.field_problems() or self.problems()
         if found:
@@ -113,7 +125,8 @@ class Config:
                             f"got {data!r}")
         check_keys(cls, data, where)
         hints = _hints(cls)
-        values = {k: _coerce(v, hints[k], _join(where, k)) for k, v in data.items()}
+        values = {k: _coerce(v, hints[k], _join(where, k), cls.field_config(k, data))
+                  for k, v in data.items()}
         try:
             return cls(**values)
         except SpecError as exc:
@@ -121,6 +134,13 @@ class Config:
             if where and str(exc).startswith(head):  # name the path in the larger config
                 raise SpecError(f"{where}: {str(exc)[len(head):]}") from None
             raise
+
+    @classmethod
+    def field_config(cls, name: str, data: Mapping[str, Any]) -> type[Config] | None:
+        """The config class of field ``name`` (None: not a nested config), given the data of
+        the whole table: its type, unless a subclass picks one by another field's value
+        (``TrainConfig.net`` is the table of ``model``'s config fields)."""
+        return _config_class(_hints(cls)[name])
 
     # -- overrides ------------------------------------------------------------------------
 
@@ -131,6 +151,19 @@ class Config:
             path, value = parse_set(item)
             merge_path(data, path, value, type(self))
         return type(self).from_dict(data)
+
+    @classmethod
+    def preset(cls, name: str, **overrides: Any) -> Self:
+        """A named preset (``PRESET_TABLE``) with some fields replaced.
+
+        Raises:
+            SpecError: an unknown preset (naming the presets) or key, or an invalid value.
+        """
+        if name not in cls.PRESET_TABLE:
+            raise SpecError(f"{config_name(cls)}: unknown preset {name!r}; presets are "
+                            f"{', '.join(sorted(cls.PRESET_TABLE))}")
+        base = cls.PRESET_TABLE[name]
+        return base.replace(**overrides) if overrides else base
 
     def replace(self, **changes: Any) -> Self:
         """``dataclasses.replace``, validated (nested values may be mappings)."""
@@ -143,6 +176,23 @@ class Config:
         for part in dotted.split("."):
             node = getattr(node, part)
         return node
+
+
+class Device(enum.StrEnum):
+    """Where a job computes (``auto``: CUDA when torch sees it)."""
+
+    CPU = "cpu"
+    CUDA = "cuda"
+    AUTO = "auto"
+
+
+def torch_device(name: str) -> str:
+    """The torch device of a :class:`Device` value (``auto``: ``cuda`` when available)."""
+    if name == Device.AUTO:
+        import torch
+
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    return str(name)
 
 
 # -- helpers used by configs and the command line ---------------------------------------------
@@ -214,8 +264,7 @@ def merge_path(data: dict[str, Any], path: Sequence[str], value: Any,
         where = ".".join(path[:i])
         if cls is not None:
             check_keys(cls, {part: None}, where)
-            hint = _hints(cls)[part]
-            cls = _config_class(hint)
+            cls = cls.field_config(part, node)
         if i == len(path) - 1:
             node[part] = value
             return
@@ -268,6 +317,11 @@ def default_of(cls: type, name: str) -> Any:
 # -- internals ---------------------------------------------------------------------------------
 
 
+def field_types(cls: type) -> dict[str, Any]:
+    """The resolved type of every field of the dataclass ``cls``."""
+    return dict(_hints(cls))
+
+
 def _join(where: str, key: str) -> str:
     return f"{where}.{key}" if where else key
 
@@ -277,11 +331,8 @@ _HINTS: dict[type, dict[str, Any]] = {}
 
 def _hints(cls: type) -> dict[str, Any]:
     """The resolved field types of ``cls`` (annotations are strings under ``__future__``)."""
-    if cls not in _HINTS:
-        import sys
-
-        module = sys.modules.get(cls.__module__)
-        _HINTS[cls] = typing.get_type_hints(cls, vars(module) if module else None)
+    if cls not in _HINTS:  # each class's annotations in its own module's names
+        _HINTS[cls] = typing.get_type_hints(cls)
     return _HINTS[cls]
 
 
@@ -310,13 +361,14 @@ def _plain(value: Any) -> Any:
     return value
 
 
-def _coerce(value: Any, hint: Any, where: str) -> Any:
+def _coerce(value: Any, hint: Any, where: str, sub: type[Config] | None = None) -> Any:
     """Value as the field's type where that is lossless (list → tuple, int → float, str →
-    enum, mapping → config); wrong types are left for the validator to name."""
+    enum, mapping → config ``sub``, by default the field's type); wrong types are left for
+    the validator to name."""
     hint = _strip_optional(hint)
     if value is None:
         return value
-    sub = _config_class(hint)
+    sub = sub or _config_class(hint)
     if sub is not None:
         return sub.from_dict(value, where)
     origin = typing.get_origin(hint)
@@ -324,9 +376,9 @@ def _coerce(value: Any, hint: Any, where: str) -> Any:
         args = typing.get_args(hint)
         elem = args[0] if args else Any
         return tuple(_coerce(v, elem, where) for v in value)
-    if isinstance(hint, type) and issubclass(hint, enum.Enum) and isinstance(value, str):
+    if isinstance(hint, type) and issubclass(hint, enum.Enum) and not isinstance(value, hint):
         try:
-            return hint(value)
+            return hint(value)  # a str, or what the enum's _missing_ reads (true/false)
         except ValueError:
             return value  # named by the validator, with the allowed values
     if hint is float and isinstance(value, int) and not isinstance(value, bool):

@@ -28,7 +28,7 @@ def test_act_on_seeded_tasks_and_a_task_file(kit: Kit, tmp_path: Path,
     task_file.write_text(json.dumps({"tasks": [sample_task("block-wall", 7).to_dict()]}))
     assert main(["act", "--domain", "block-wall", "--task", str(task_file), "--model",
                  f"{kit.cigan},{kit.inverse},{kit.classifier}", "--waypoints", "3",
-                 "--samples", "2", "--set", "encode.steps=1", "--out", str(out)]) == 0
+                 "--samples", "2", "--set", "plan.encode.steps=1", "--out", str(out)]) == 0
     assert "block-wall-seed7: " in capsys.readouterr().out
     assert len(list_episodes(out)) == 3
     assert main(["act", "--domain", "block-wall", "--seed", "3", "--inverse", str(kit.inverse),
@@ -51,7 +51,8 @@ def test_act_executes_a_reviewed_plan(kit: Kit, tmp_path: Path,
     capsys.readouterr()
     out = tmp_path / "act"
     assert main(["act", "--domain", "block-wall", "--plan", str(plan), "--model",
-                 f",{kit.inverse}", "--out", str(out), "--json"]) == 0
+                 f",{kit.inverse}", "--out", str(out), "--no-final-approach",
+                 "--steps-per-waypoint", "1", "--json"]) == 0
     (r,) = json.loads(capsys.readouterr().out)["results"]
     ep = EpisodeReader(r["path"])
     assert ep.facts.extra["plan_file"] == str(plan)

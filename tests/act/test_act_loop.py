@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ import torch
 from support.plan_kit import Kit
 
 from vpa.act import ActConfig, ExecutionLog, Models, run_task, sample_task
+from vpa.act.config import paper_config
 from vpa.act.control import CHOICE_NAME, InverseController
 from vpa.constants import (
     TOPIC_ACTION,
@@ -32,6 +34,17 @@ from vpa.sim import make_env
 from vpa.train.batches import CHOICE_COLUMN
 
 FAST = {"encode": {"restarts": 2, "steps": 2}}
+
+
+def act_cfg(**kw: Any) -> ActConfig:
+    """The paper's loop (an interpolated plan, no final approach, the real observation) with
+    ``kw``; plan fields (``waypoints``, ``samples``, ``select``, ``planner``) go to ``plan``."""
+    plan: dict[str, Any] = {"planner": "interpolate", **FAST}
+    for key in ("waypoints", "samples", "select", "planner"):
+        if key in kw:
+            plan[key] = kw.pop(key)
+    return ActConfig.from_dict({"final_approach": False, "reconstruct_observation": "off",
+                                **kw, "plan": plan})
 
 
 @pytest.fixture(scope="module")
@@ -75,8 +88,7 @@ def check_episode(path: Path, *, max_steps: int, plans: bool) -> EpisodeReader:
 
 def test_vpa_advance_on_the_plan(models: Models, tmp_path: Path) -> None:
     task = sample_task("block-wall", 11)
-    cfg = ActConfig(waypoints=4, steps_per_waypoint=2, max_steps=50, n_plan_samples=3,
-                    plan_options=FAST)
+    cfg = act_cfg(waypoints=4, steps_per_waypoint=2, max_steps=50, samples=3)
     r = run_task(task, models, cfg, tmp_path)
     ep = check_episode(r.path, max_steps=50, plans=True)
     assert r.plans == 1 and r.reason in ("success", "goal")
@@ -100,8 +112,7 @@ def test_vpa_advance_on_the_plan(models: Models, tmp_path: Path) -> None:
 
 def test_vpa_replan_terminates(models: Models, tmp_path: Path) -> None:
     task = sample_task("block-wall", 12)
-    cfg = ActConfig(waypoints=3, replan=True, max_steps=50, n_plan_samples=2,
-                    plan_options=FAST)
+    cfg = act_cfg(waypoints=3, replan=True, max_steps=50, samples=2)
     r = run_task(task, models, cfg, tmp_path)
     ep = check_episode(r.path, max_steps=50, plans=True)
     ids = [e.detail["plan"] for e in ep.events() if e.kind == "replan"]
@@ -114,8 +125,8 @@ def test_vpa_replan_terminates(models: Models, tmp_path: Path) -> None:
 def test_final_approach_spends_the_steps_left_on_the_goal_image(models: Models,
                                                                 tmp_path: Path) -> None:
     task = sample_task("block-wall", 11)
-    cfg = ActConfig(waypoints=3, steps_per_waypoint=2, max_steps=10, n_plan_samples=2,
-                    plan_options=FAST, stop_at_success=False, final_approach=True)
+    cfg = act_cfg(waypoints=3, steps_per_waypoint=2, max_steps=10, samples=2,
+                    stop_at_success=False, final_approach=True)
     r = run_task(task, models, cfg, tmp_path)
     ep = check_episode(r.path, max_steps=10, plans=True)
     # 3 waypoints x 2 steps, then the 4 steps left toward the real goal: the budget ends it
@@ -123,7 +134,7 @@ def test_final_approach_spends_the_steps_left_on_the_goal_image(models: Models,
     (event,) = [e for e in ep.events() if e.kind == "final_approach"]
     assert event.step == 6 and event.detail["steps_left"] == 4
     assert ep.facts.extra["act_config"]["final_approach"] is True
-    plain = run_task(task, models, ActConfig(**{**cfg.to_dict(), "final_approach": False}),
+    plain = run_task(task, models, cfg.replace(final_approach=False),
                      tmp_path / "plain")
     assert plain.steps == 6 and plain.reason == "goal"  # the paper's loop stops at the plan's end
 
@@ -151,15 +162,15 @@ def test_goal_inverse_acts_toward_the_goal_and_inverse_tracks_the_plan(
     only_goal = Models(cigan=None, inverse=goal)
     assert both.goal_tracker is goal and models.goal_tracker is models.inverse
     # inverse-only acts with the goal tracker alone
-    inv_only = ActConfig(method="inverse-only", max_steps=5, stop_at_success=False)
+    inv_only = act_cfg(method="inverse-only", max_steps=5, stop_at_success=False)
     a = _actions(run_task(task, both, inv_only, tmp_path / "a").path)
     b = _actions(run_task(task, only_goal, inv_only, tmp_path / "b").path)
     plain = _actions(run_task(task, models, inv_only, tmp_path / "plain").path)
     np.testing.assert_array_equal(a, b)
     assert not np.array_equal(a, plain)
     # VPA: the plan's 6 steps with `inverse`, the final approach's 4 with the goal tracker
-    cfg = ActConfig(waypoints=3, steps_per_waypoint=2, max_steps=10, n_plan_samples=2,
-                    plan_options=FAST, stop_at_success=False, final_approach=True)
+    cfg = act_cfg(waypoints=3, steps_per_waypoint=2, max_steps=10, samples=2,
+                    stop_at_success=False, final_approach=True)
     two = _actions(run_task(task, both, cfg, tmp_path / "two").path)
     one = _actions(run_task(task, models, cfg, tmp_path / "one").path)
     assert two.shape == one.shape == (10, 2)
@@ -176,13 +187,13 @@ def test_goal_inverse_acts_toward_the_goal_and_inverse_tracks_the_plan(
 
 def test_inverse_only_stops_at_the_budget_or_success(models: Models, tmp_path: Path) -> None:
     r = run_task(sample_task("block-wall", 13), models,
-                 ActConfig(method="inverse-only", max_steps=7), tmp_path)
+                 act_cfg(method="inverse-only", max_steps=7), tmp_path)
     check_episode(r.path, max_steps=7, plans=False)
     assert r.plans == 0 and (r.steps == 7 or r.success)
 
 
 def test_runs_on_past_success_when_asked(models: Models, tmp_path: Path) -> None:
-    cfg = ActConfig(method="inverse-only", max_steps=6, stop_at_success=False)
+    cfg = act_cfg(method="inverse-only", max_steps=6, stop_at_success=False)
     r = run_task(sample_task("block-wall", 15), models, cfg, tmp_path)
     check_episode(r.path, max_steps=6, plans=False)
     assert r.steps == 6 and r.reason == "budget"
@@ -190,7 +201,7 @@ def test_runs_on_past_success_when_asked(models: Models, tmp_path: Path) -> None
 
 def test_no_plan_is_logged(models: Models, tmp_path: Path) -> None:
     # a planning error of any kind (here: no candidate 9 among 2) ends the run as no_plan
-    cfg = ActConfig(max_steps=5, n_plan_samples=2, select="index:9", plan_options=FAST)
+    cfg = act_cfg(max_steps=5, samples=2, select="index:9")
     r = run_task(sample_task("block-wall", 14), models, cfg, tmp_path)
     ep = check_episode(r.path, max_steps=5, plans=False)
     assert r.reason == "no_plan" and r.steps == 0 and r.plans == 0
@@ -199,16 +210,33 @@ def test_no_plan_is_logged(models: Models, tmp_path: Path) -> None:
 
 
 def test_act_config_is_checked() -> None:
-    with pytest.raises(SpecError, match=r"unknown key\(s\) \['steps'\]"):
+    with pytest.raises(SpecError, match=r"unknown key\(s\) 'steps'; valid keys here: method,"):
         ActConfig.from_dict({"steps": 3})
-    with pytest.raises(SpecError, match=r"plan_options \['samples'\] are ActConfig fields"):
-        ActConfig(plan_options={"samples": 3})
-    with pytest.raises(SpecError, match=r"unknown key\(s\) \['depth'\]"):
-        ActConfig(plan_options={"astar": {"depth": 3}})
-    with pytest.raises(SpecError, match="method 'rl'"):
+    with pytest.raises(SpecError, match=r"^plan.astar: unknown key\(s\) 'depth'; valid keys"):
+        ActConfig.from_dict({"plan": {"astar": {"depth": 3}}})
+    with pytest.raises(SpecError, match="method 'rl' is not one of vpa, inverse-only"):
         ActConfig(method="rl")
-    cfg = ActConfig(select="index:3", n_plan_samples=5)
-    assert ActConfig.from_dict(cfg.to_dict()) == cfg and cfg.plan_config.samples == 5
+    with pytest.raises(SpecError, match=r"max_steps must be >= 1, got -2"):
+        ActConfig().override(["max_steps=-2"])
+    with pytest.raises(SpecError, match=r"alpha must be a finite number, got nan"):
+        ActConfig().override(["plan.alpha=nan"])
+    cfg = ActConfig().override(["plan.select=\"index:3\"", "plan.samples=5",
+                                "reconstruct_observation=false"])
+    assert ActConfig.from_dict(cfg.to_dict()) == cfg and cfg.plan.samples == 5
+    assert cfg.reconstruct_observation == "off"
+    # the defaults are the best configuration measured; the paper's is one preset away
+    best = ActConfig()
+    assert (best.plan.planner, best.final_approach, best.reconstruct_observation) == (
+        "graph", True, "auto")
+    paper = paper_config("rope-static")
+    assert (paper.plan.planner, paper.final_approach) == ("astar", False)
+    # unset budgets and the redraw check come from the domain's profile
+    rope = ActConfig().for_domain("rope-moving")
+    assert (rope.max_steps, rope.steps_per_waypoint, rope.plan.graph.redraw_retries) == (
+        40, 2, 20)
+    wall = ActConfig(max_steps=7).for_domain("block-wall")
+    assert (wall.max_steps, wall.steps_per_waypoint, wall.plan.graph.redraw_retries) == (7, 3, 0)
+    assert "planner graph" in rope.describe() and "redraw_retries 20" in rope.describe()
 
 
 def test_vpa_needs_a_cigan(kit: Kit, tmp_path: Path) -> None:
@@ -250,7 +278,7 @@ def test_models_of_another_domain_are_refused_before_anything_is_written(
                                                 "domain": "two-block"}})
     with pytest.raises(ModelError, match=r"the block-wall tasks need models of block-wall; "
                                          r"these were trained on \{'goal_inverse': 'two-block'"):
-        run_task(sample_task("block-wall", 3), other, ActConfig(method="inverse-only"),
+        run_task(sample_task("block-wall", 3), other, act_cfg(method="inverse-only"),
                  tmp_path)
     assert not any(tmp_path.iterdir())
 
@@ -265,15 +293,15 @@ def test_execution_log_refuses_to_end_without_done(tmp_path: Path) -> None:
 
 def test_graph_planner_builds_its_graph_once_from_the_cigans_dataset(
         models: Models, kit: Kit, tmp_path: Path) -> None:
-    cfg = ActConfig(planner="graph", waypoints=4, steps_per_waypoint=1, max_steps=20,
-                    n_plan_samples=2)
+    cfg = act_cfg(planner="graph", waypoints=4, steps_per_waypoint=1, max_steps=20,
+                    samples=2)
     r = run_task(sample_task("block-wall", 11), models, cfg, tmp_path / "a")
     ep = check_episode(r.path, max_steps=20, plans=True)
     assert r.plans == 1 and 2 <= ep.topics[TOPIC_PLAN_IMAGE] <= 5
-    graph = models.latent_graph(cfg.plan_config.graph)
+    graph = models.latent_graph(cfg.plan.graph)
     assert graph.num_nodes == len(np.load(kit.dataset / "index" / "frames.npy", mmap_mode="r"))
     run_task(sample_task("block-wall", 12), models, cfg, tmp_path / "b")
-    assert models.latent_graph(cfg.plan_config.graph) is graph  # built once per config
+    assert models.latent_graph(cfg.plan.graph) is graph  # built once per config
     bare = Models(cigan=models.cigan, inverse=models.inverse)  # no provenance: no dataset
     with pytest.raises(PlanError, match="records no dataset"):
         run_task(sample_task("block-wall", 13), bare, cfg, tmp_path / "c")
@@ -286,8 +314,8 @@ def test_reconstructed_observation_is_what_the_tracker_sees(models: Models,
     from vpa.plan.planner import Planner
 
     task = sample_task("block-wall", 11)
-    cfg = ActConfig(waypoints=3, steps_per_waypoint=1, max_steps=3, n_plan_samples=2,
-                    plan_options=FAST, stop_at_success=False, reconstruct_observation=True)
+    cfg = act_cfg(waypoints=3, steps_per_waypoint=1, max_steps=3, samples=2,
+                    stop_at_success=False, reconstruct_observation="on")
     r = run_task(task, models, cfg, tmp_path / "rec")
     ep = EpisodeReader(r.path)
     _, obs = ep.frames()
@@ -301,7 +329,7 @@ def test_reconstructed_observation_is_what_the_tracker_sees(models: Models,
     finally:
         env.close()
     # the same plan again, for its z
-    result = Planner(models.cigan, cfg.plan_config, classifier=models.classifier,
+    result = Planner(models.cigan, cfg.plan, classifier=models.classifier,
                      domain="block-wall").plan(obs[0], goal_image, context=ctx, seed=cfg.seed)
     np.testing.assert_array_equal(result.plan.images, plan)
     ctl = InverseController(models.inverse, ("dx_m", "dy_m"))
@@ -314,7 +342,7 @@ def test_reconstructed_observation_is_what_the_tracker_sees(models: Models,
     steps, given = ep.frames(TOPIC_TRACKER_IMAGE)
     assert list(steps) == [0, 1, 2]
     np.testing.assert_array_equal(given[0], seen)
-    plain_cfg = ActConfig(**{**cfg.to_dict(), "reconstruct_observation": False})
+    plain_cfg = cfg.replace(reconstruct_observation="off")
     plain = _actions(run_task(task, models, plain_cfg, tmp_path / "plain").path)[0]
     np.testing.assert_allclose(plain, ctl.act(obs[0], plan[1]), rtol=1e-6, atol=1e-7)
     assert not np.allclose(first, plain)

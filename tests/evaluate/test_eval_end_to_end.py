@@ -96,7 +96,7 @@ def test_vpa_eval_command(kits, tmp_path: Path, capsys: pytest.CaptureFixture[st
     out = tmp_path / "run"
     argv = ["eval", "block-wall", "--methods", "inverse-only", "--model",
             f"{kit.cigan},{kit.inverse}", "--out", str(out), "--tasks", "1",
-            "--set", "max_steps=2", "--no-figure", "--json"]
+            "--set", "act.max_steps=2", "--no-figure", "--json"]
     assert main(argv) == 0
     data = json.loads(capsys.readouterr().out)
     assert data["ran"] == 1 and data["report"]["executions"] == 1
@@ -163,7 +163,8 @@ def test_a_folder_written_before_goal_inverse_resumes_and_refuses_adding_one(
 def test_a_bad_act_setting_is_refused_before_the_folder_is_made(kits, tmp_path: Path) -> None:
     kit = kits("block-wall")
     out = tmp_path / "run"
-    with pytest.raises(SpecError, match="reconstruct_observation must be true or false"):
+    with pytest.raises(SpecError, match="reconstruct_observation 'maybe' is not one of auto, "
+                                        "on, off"):
         cfg = _config(kit, "block-wall", out, ("vpa", "vpa:hand"))
         evaluate(EvalConfig.from_dict({**cfg.to_dict(), "act": {
             **TEST_ACT, "reconstruct_observation": "maybe"}}), progress=False)

@@ -69,7 +69,7 @@ def test_final_approach_methods() -> None:
     cfg = EvalConfig(suite="two-block", methods=("vpa+final:hand",), out="x", cigan="c",
                      inverse="i")
     act = act_config_for("two-block", cfg, got[1], 3)
-    assert act.final_approach and act.select == "index:3"
+    assert act.final_approach and act.plan.select == "index:3"
     assert not act_config_for("two-block", cfg, got[3], 0).final_approach
     assert title("batch-rl:image,real-r,2k") == "Batch RL (image, real r, 2k)"
 
@@ -92,8 +92,18 @@ def test_planner_methods() -> None:
     cfg = EvalConfig(suite="block-wall", methods=("vpa+graph",), out="x", cigan="c",
                      inverse="i")
     act = act_config_for("block-wall", cfg, got[1], 2)
-    assert act.planner == "graph" and act.final_approach and act.select == "index:2"
-    assert act_config_for("block-wall", cfg, parse_methods("vpa")[0], 0).planner == "interpolate"
+    assert act.plan.planner == "graph" and act.final_approach and act.plan.select == "index:2"
+    paper = act_config_for("block-wall", cfg, parse_methods("vpa")[0], 0)
+    assert (paper.plan.planner, paper.final_approach) == ("interpolate", False)
+    assert act_config_for("rope-static", cfg, parse_methods("vpa")[0], 0).plan.planner == "astar"
+    # the best configuration measured: a graph plan and the final approach
+    (best,) = parse_methods("best")
+    assert best.name == "vpa+graph+final" and (best.planner, best.final) == ("graph", True)
+    rope = act_config_for("rope-moving", cfg, best, -1)
+    assert (rope.plan.planner, rope.final_approach, rope.plan.graph.redraw_retries,
+            rope.reconstruct_observation) == ("graph", True, 20, "auto")
+    assert EvalConfig(suite="block-wall", out="x", cigan="c", inverse="i").methods == (
+        "vpa+graph+final", "inverse-only")
     # the row label read back from an episode is the method's name
     assert outcome_label("vpa", "index:2", "graph", "block-wall", True) == (
         "vpa+graph+final:hand", 2)

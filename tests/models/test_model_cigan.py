@@ -9,7 +9,7 @@ import pytest
 import torch
 from torch.nn.utils import parametrize
 
-from vpa.errors import ModelError
+from vpa.errors import ModelError, SpecError
 from vpa.models.cigan import (
     CIGAN,
     CIGANConfig,
@@ -236,7 +236,7 @@ def test_reconstruction_foreground_share(share: float, monkeypatch: pytest.Monke
     monkeypatch.setattr(model, "generate", lambda *a, **k: (painted, painted))
     # per channel the background is 1.1 off and the blocks exact: the background's weight
     assert reconstruction_l1(model, batch).item() == pytest.approx(1.1 * (1 - share), rel=1e-4)
-    with pytest.raises(ModelError, match="recon_fg_share must be in"):
+    with pytest.raises(SpecError, match=r"cigan config: recon_fg_share must be < 1, got 1.0"):
         make(recon_fg_share=1.0)
 
 
@@ -280,7 +280,7 @@ def test_interp_fraction_starts_that_share_of_fakes_between_real_encodings() -> 
     torch.testing.assert_close(s_off, prior)  # 0: every row from the prior, as before
     out = g_loss(make(interp_fraction=0.5), batch_for(make()))
     assert torch.isfinite(out["loss"])
-    with pytest.raises(ModelError, match="interp_fraction"):
+    with pytest.raises(SpecError, match=r"interp_fraction must be <= 1, got 1\.5"):
         CIGANConfig.preset("debug", interp_fraction=1.5)
 
 
@@ -335,13 +335,13 @@ def test_state_dict_round_trip_gives_identical_outputs() -> None:
 
 
 def test_config_validation_reports_every_problem() -> None:
-    with pytest.raises(ModelError, match=r"s_dim must be >= 1.*z_dim must be >= 0"):
+    with pytest.raises(SpecError, match=r"s_dim must be >= 1, got 0; z_dim must be >= 0, got -1"):
         CIGANConfig.preset("debug", s_dim=0, z_dim=-1)
 
 
 @pytest.mark.parametrize("bad", [-1.0, float("nan")])
 def test_a_negative_or_nan_loss_weight_is_refused(bad: float) -> None:
-    with pytest.raises(ModelError, match="recon_weight must be >= 0"):
+    with pytest.raises(SpecError, match=r"recon_weight must be (>= 0|a finite number)"):
         CIGANConfig.preset("debug", recon_weight=bad)
 
 

@@ -8,7 +8,7 @@ import json
 import pytest
 import torch
 
-from vpa.errors import ModelError
+from vpa.errors import ModelError, SpecError
 from vpa.models.inverse import DOMAIN_HEADS, ActionHead, InverseConfig, InverseModel, losses
 
 B = 8
@@ -129,9 +129,9 @@ def test_missing_choice_and_bad_action_shape_are_refused() -> None:
 
 
 def test_range_must_match_the_heads() -> None:
-    with pytest.raises(ModelError, match="need 2 entries, got 4 and 4"):
+    with pytest.raises(SpecError, match="need 2 entries, got 4 and 4"):
         InverseConfig.preset("debug", head_dims=(2,))
-    with pytest.raises(ModelError, match="must exceed action_low"):
+    with pytest.raises(SpecError, match="must exceed action_low"):
         InverseConfig.preset("debug", action_low=(0, 0, 0, 0), action_high=(1, 0, 1, 1))
 
 

@@ -7,7 +7,7 @@ import json
 import pytest
 import torch
 
-from vpa.errors import ModelError
+from vpa.errors import ModelError, SpecError
 from vpa.models import cigan, classifier, inverse, qnet, vae
 from vpa.models.registry import MODEL_NAMES, REGISTRY, build_model, make_config, make_model
 
@@ -54,15 +54,16 @@ def test_config_json_round_trip(name: str) -> None:
 def test_unknown_name_preset_and_key_are_named() -> None:
     with pytest.raises(ModelError, match=r"unknown model 'gan'; models are \['cigan', 'inverse'"):
         make_model("gan", "small")
-    with pytest.raises(ModelError, match=r"unknown preset 'huge'; presets are \['debug', 'paper'"):
+    with pytest.raises(SpecError,
+                       match=r"vae config: unknown preset 'huge'; presets are debug, paper"):
         make_model("vae", "huge")
     with pytest.raises(
-        ModelError, match=r"unknown config key\(s\) \['latent'\]; allowed .*'latent_dim'"
+        SpecError, match=r"unknown key\(s\) 'latent'; valid keys here: channels, width, latent_dim"
     ):
         make_model("vae", "debug", latent=3)
-    with pytest.raises(ModelError, match=r"unknown config key\(s\) \['bogus'\]"):
+    with pytest.raises(SpecError, match=r"vae config: unknown key\(s\) 'bogus'"):
         vae.VAEConfig.from_dict({"bogus": 1, "width": 4})
-    with pytest.raises(ModelError, match=r"unknown config key\(s\) \['bogus'\]"):
+    with pytest.raises(SpecError, match=r"qnet config: unknown key\(s\) 'bogus'"):
         build_model("qnet", {"bogus": 1})
 
 
@@ -76,11 +77,12 @@ def test_overrides_apply_and_lists_become_tuples() -> None:
 
 
 def test_invalid_values_all_reported() -> None:
-    with pytest.raises(ModelError, match=r"width must be >= 1.*beta must be >= 0"):
+    with pytest.raises(SpecError, match=r"width must be >= 1, got 0; beta must be >= 0, got -1"):
         make_config("vae", "debug", width=0, beta=-1.0)
-    with pytest.raises(ModelError, match=r"width must be like 64, got '8'.*beta must be like 1.0"):
+    with pytest.raises(SpecError,
+                       match=r"width must be an integer, got '8'; beta must be a number"):
         vae.VAEConfig.from_dict({"width": "8", "beta": True})
-    with pytest.raises(ModelError, match=r"hidden must be like \(256, 256\), got \(4, 5.5\)"):
+    with pytest.raises(SpecError, match=r"hidden\[1\] must be an integer, got 5.5"):
         build_model("qnet", {"hidden": [4, 5.5]})
 
 

@@ -26,7 +26,8 @@ def test_plan_file_holds_start_goal_plan_and_provenance(
     out = tmp_path / "p.mcap"
     code = main(["plan", "--model", f"{kit.cigan},{kit.inverse},{kit.classifier}",
                  "--start", f"{start}:3", "--goal", str(goal), "--out", str(out),
-                 "--waypoints", "5", "--samples", "3", "--set", "encode.restarts=2",
+                 "--planner", "interpolate", "--waypoints", "5", "--samples", "3",
+                 "--set", "encode.restarts=2",
                  "--set", "encode.steps=2", "--json"])
     assert code == 0
     summary = json.loads(capsys.readouterr().out)

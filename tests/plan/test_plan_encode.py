@@ -7,7 +7,7 @@ import pytest
 import torch
 from support.plan_kit import Kit, scene_images
 
-from vpa.errors import PlanError
+from vpa.errors import PlanError, SpecError
 from vpa.images import to_uint8
 from vpa.models.registry import make_model
 from vpa.plan.encode import EncodeConfig, encode
@@ -59,7 +59,7 @@ def test_context_must_match_the_model() -> None:
 
 def test_bad_encode_config_is_refused() -> None:
     g = make_model("cigan", "debug").eval()
-    with pytest.raises(PlanError, match="init 'zero' is not one of"):
+    with pytest.raises(SpecError, match=r"^encode config: init 'zero' is not one of q, prior$"):
         encode(g, np.zeros((64, 64, 3), np.uint8), config=EncodeConfig(init="zero"))
 
 

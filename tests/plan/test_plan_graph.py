@@ -130,7 +130,7 @@ def test_planner_decodes_a_graph_path(kit: Kit) -> None:
     assert result.search["nodes"] >= 1
     with pytest.raises(PlanError, match="graph planner needs"):
         Planner(g, cfg, domain=DOMAIN)
-    with pytest.raises(SpecError, match="graph neighbours"):
+    with pytest.raises(SpecError, match="graph: neighbours must be >= 1, got 0"):
         PlanConfig.from_dict({"planner": "graph", "graph": {"neighbours": 0}})
 
 
@@ -216,7 +216,7 @@ def test_frame_check_flags_neighbour_links_whose_frames_differ_more_than_recorde
     seen = full.weights > 0  # a link of length 0 costs 0 flagged or not
     np.testing.assert_array_equal(flagged[seen], (knn & (moved > cap))[seen])
     assert GraphConfig(frame_check=0.5).key() != GraphConfig(frame_check=0).key()
-    with pytest.raises(SpecError, match="frame_check must be a quantile"):
+    with pytest.raises(SpecError, match=r"graph: frame_check must be <= 1, got 1.5"):
         PlanConfig.from_dict({"planner": "graph", "graph": {"frame_check": 1.5}})
 
 
@@ -320,9 +320,10 @@ def test_redraw_check_avoids_nodes_whose_object_lies_on_the_scenes_obstacles(
     plain = graph.search(*(e.latent for e in Planner(g, PlanConfig(), domain=DOMAIN)
                            .encode(np.stack([start, goal]))))
     used = plain.node_ids.tolist()
-    palette = planner_mod.scoring.PALETTES[DOMAIN]
-    monkeypatch.setitem(planner_mod.scoring.PALETTES, DOMAIN,
-                        dataclasses.replace(palette, obstacles=(palette.others[-1],)))
+    palette = planner_mod.palette_of(DOMAIN)
+    assert palette is not None
+    with_obstacles = dataclasses.replace(palette, obstacles=(palette.others[-1],))
+    monkeypatch.setattr(planner_mod, "palette_of", lambda domain: with_obstacles)
     seen = []
 
     def fake_on(frames, ctx, pal, rows):  # type: ignore[no-untyped-def]

@@ -62,7 +62,8 @@ def test_selection_rules_and_no_classifier(kit: Kit) -> None:
             start, goal)
     with pytest.raises(SpecError, match="select 'best'"):
         PlanConfig(select="best")
-    with pytest.raises(SpecError, match=r"unknown key\(s\) \['radius'\]"):
+    with pytest.raises(SpecError, match=r"astar: unknown key\(s\) 'radius'; valid keys here: "
+                                         r"relaxation,"):
         PlanConfig.from_dict({"astar": {"radius": 2}})
 
 

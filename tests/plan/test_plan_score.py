@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from vpa.domains import profile
 from vpa.plan import score
 from vpa.sim import make_env
 
@@ -14,7 +15,7 @@ from vpa.sim import make_env
 def test_rendered_frames_hold_the_domains_objects(domain: str, expected: int) -> None:
     with make_env(domain) as env:
         env.reset(seed=0)
-        palette, want = score.expected_objects(domain, env.observe())
+        palette, want = score.expected_objects(profile(domain).palette, env.observe())
         assert want == expected
         assert score.count_objects(env.observe(), palette) == expected
         context = env.context()
@@ -27,7 +28,7 @@ def test_an_extra_block_is_counted() -> None:
         env.reset(seed=0)
         env.set_state([-0.6, -0.6])
         img = env.observe()
-        palette = score.PALETTES["block-wall"]
+        palette = profile("block-wall").palette
         assert score.count_objects(img, palette) == 1
         img[2:10, 54:62] = (40, 180, 60)  # a second green block in a free corner
         assert score.count_objects(img, palette) == 2
@@ -39,7 +40,7 @@ def test_unknown_domain_counts_on_the_start_image() -> None:
     img = np.full((64, 64, 3), 90, np.uint8)
     img[10:20, 10:20] = 250
     img[40:50, 40:50] = 250
-    palette, want = score.expected_objects("my-robot", img)
+    palette, want = score.expected_objects(None, img)
     assert palette is None and want == 2
 
 
@@ -50,7 +51,7 @@ def test_score_formula_and_object_checks() -> None:
     frames = np.zeros((1, 3, 64, 64, 1), np.uint8)
     frames[0, :, 10:14, 10:40] = 255  # one rope piece in every frame ...
     frames[0, 1, 50:54, 10:40] = 255  # ... but two in the middle one
-    f = score.object_checks(frames, score.PALETTES["rope-static"], 1)
+    f = score.object_checks(frames, profile("rope-static").palette, 1)
     np.testing.assert_array_equal(f, [[0.0, 0.0]])  # both transitions touch the bad frame
 
 
@@ -73,7 +74,7 @@ def test_redraw_check_passes_the_frame_itself_and_fails_a_broken_fat_or_short_ro
     import cv2
 
     rec = _rope_frame()
-    palette = score.PALETTES["rope-static"]
+    palette = profile("rope-static").palette
     rope = rec[..., 0] > 191
     ys, xs = np.nonzero(rope)
     order = np.argsort(xs + 64 * ys) if np.ptp(ys) > np.ptp(xs) else np.argsort(64 * xs + ys)
@@ -118,7 +119,7 @@ def test_on_obstacles_finds_the_frames_whose_rope_lies_on_this_scenes_obstacles(
     with make_env("rope-moving") as env:
         env.reset(seed=1)
         frame, context = env.observe(), env.context()
-    palette = score.PALETTES["rope-moving"]
+    palette = profile("rope-moving").palette
     import cv2
 
     inner = cv2.erode((context[..., 0] == 128).astype(np.uint8), np.ones((7, 7), np.uint8))
@@ -135,4 +136,4 @@ def test_on_obstacles_finds_the_frames_whose_rope_lies_on_this_scenes_obstacles(
     picked = score.on_obstacles(np.stack([frame, on, edge]), context, palette, rows=[1, 0])
     assert picked.tolist() == [True, False]  # only the rows asked for, in their order
     assert not score.on_obstacles(on[None], np.zeros_like(context), palette).any()
-    assert not score.on_obstacles(on[None], context, score.PALETTES["block-wall"]).any()
+    assert not score.on_obstacles(on[None], context, profile("block-wall").palette).any()

@@ -24,10 +24,10 @@ from support.plan_kit import one_thread
 REPO = Path(__file__).resolve().parents[2]
 
 TEST_ACT: dict[str, Any] = {
-    "max_steps": 3, "waypoints": 2, "n_plan_samples": 2,
-    "plan_options": {"encode": {"restarts": 1, "steps": 1},
-                     "astar": {"max_nodes": 3, "neighbours": 4, "max_seconds": 0.5,
-                               "goal_radius": 1e3}}}
+    "max_steps": 3,
+    "plan": {"waypoints": 2, "samples": 2, "encode": {"restarts": 1, "steps": 1},
+             "astar": {"max_nodes": 3, "neighbours": 4, "max_seconds": 0.5,
+                       "goal_radius": 1e3}}}
 """ActConfig fields that make a debug execution take a fraction of a second (a debug model's
 latents have no scale to speak of: the huge goal radius makes every A* search end at once)."""
 

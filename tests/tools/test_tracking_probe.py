@@ -42,9 +42,11 @@ def test_probe_of_logged_executions_and_its_errors(
         kit = trained_models(tmp_path_factory.getbasetemp())
         models = Models.load(str(kit.cigan), str(kit.inverse))
         run = tmp_path / "eval"
-        cfg = ActConfig(waypoints=3, steps_per_waypoint=2, max_steps=6, n_plan_samples=2,
-                        stop_at_success=False, plan_options={"encode": {"restarts": 1,
-                                                                         "steps": 1}})
+        cfg = ActConfig.from_dict({
+            "steps_per_waypoint": 2, "max_steps": 6, "stop_at_success": False,
+            "final_approach": False,
+            "plan": {"planner": "interpolate", "waypoints": 3, "samples": 2,
+                     "encode": {"restarts": 1, "steps": 1}}})
         extra = {"evaluation": {"method": "vpa", "candidate": -1, "suite": "block-wall"}}
         for task in load_suite(ROOT / "suites/block-wall.json").tasks[:2]:
             run_task(task, models, cfg, run / "executions", extra=extra)

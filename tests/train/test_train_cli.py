@@ -34,7 +34,7 @@ def test_cli_trains_and_prints_json(block_wall: Path, tmp_path: Path,
                                     capsys: pytest.CaptureFixture[str]) -> None:
     run = tmp_path / "run"
     code = main(vpa_train("inverse", str(block_wall), "--out", str(run), "--epochs", "1",
-                          "--set", "dropout=0.25", "--json"))
+                          "--set", "net.dropout=0.25", "--json"))
     assert code == 0
     out = json.loads(capsys.readouterr().out)
     assert (out["model"], out["epochs"], out["steps"], out["run_dir"]) == ("inverse", 1, 3,
@@ -66,9 +66,9 @@ def test_c3igan_refuses_a_dataset_without_context(
     data = synthetic(make_episode, tmp_path / "plain", {"labelled": 2, "observation": 2})
     run = tmp_path / "run"
     with pytest.raises(TrainError, match=r"C3IGAN \(context=true\) needs context images"):
-        train(debug_config("cigan", data, run, model_overrides={"context": True}),
+        train(debug_config("cigan", data, run, net={"context": True}),
               progress=False)
-    code = main(vpa_train("cigan", str(data), "--out", str(run), "--set", "context=true"))
+    code = main(vpa_train("cigan", str(data), "--out", str(run), "--set", "net.context=true"))
     assert code == 2
     assert "needs context images" in capsys.readouterr().err
     assert not run.exists()
@@ -92,17 +92,27 @@ def test_c3igan_refuses_episodes_without_context(walls: Path, make_episode,
                                          r"none, e\.g\. 'no-context'"):
         train(debug_config("cigan", data, tmp_path / "run"), progress=False)
     plain = train(debug_config("cigan", data, tmp_path / "plain", epochs=1,
-                               model_overrides={"context": False}), progress=False)
+                               net={"context": False}), progress=False)
     assert not config_of(plain.run_dir).context
 
 
 @pytest.mark.parametrize(("args", "match"), [
-    (["qnet"], r"cannot train 'qnet'; trainable models are \['cigan', 'classifier'"),
-    (["gan"], "cannot train 'gan'"),
-    (["vae", "--preset", "huge"], r"preset 'huge' is not one of \['debug', 'paper'"),
-    (["vae", "--set", "latent=3"], r"VAEConfig: unknown config key\(s\) \['latent'\]"),
+    (["qnet"], r"model 'qnet' is not one of cigan, inverse, classifier, vae, tracker"),
+    (["gan"], "model 'gan' is not one of"),
+    (["vae", "--preset", "huge"], r"preset 'huge' is not one of debug, paper, small"),
+    (["vae", "--set", "latent=3"], r"train config: unknown key\(s\) 'latent'; valid keys here: "
+                                   r"model, dataset, out, preset, epochs"),
+    (["vae", "--set", "net.latent=3"], r"net: unknown key\(s\) 'latent'; valid keys here: "
+                                       r"channels, width, latent_dim, beta$"),
+    (["vae", "--set", "net.width=-1"], r"net: width must be >= 1, got -1"),
     (["vae", "--set", "latent_dim"], "--set 'latent_dim': expected KEY=VALUE"),
     (["vae", "--cigan", "runs/x"], "--cigan is for the classifier"),
+    (["vae", "--lr", "nan"], r"train config: lr must be a finite number, got nan$"),
+    (["vae", "--lr", "inf"], r"lr must be a finite number, got inf$"),
+    (["vae", "--threads", "-2"], r"train config: threads must be >= 0, got -2$"),
+    (["vae", "--epochs", "1.5"], r"epochs must be an integer, got 1.5$"),
+    (["vae", "--device", "tpu"], r"device 'tpu' is not one of cpu, cuda, auto$"),
+    (["tracker"], r"the tracker learns from a CIGAN's images: vpa train tracker DATA --cigan"),
 ])
 def test_bad_job_is_one_clear_line(args: list[str], match: str, tmp_path: Path,
                                    capsys: pytest.CaptureFixture[str]) -> None:
@@ -118,16 +128,16 @@ def test_bad_job_is_one_clear_line(args: list[str], match: str, tmp_path: Path,
 
 
 @pytest.mark.parametrize(("model", "preset", "overrides", "error", "match"), [
-    ("qnet", "debug", {}, TrainError, "the Q-network is fitted per goal"),
+    ("qnet", "debug", {}, SpecError, "model 'qnet' is not one of"),
     ("vae", "huge", {}, SpecError, "preset 'huge'"),
-    ("vae", "debug", {"width": 4, "latent": 3}, ModelError,
-     r"unknown config key\(s\) \['latent'\]"),
+    ("vae", "debug", {"width": 4, "latent": 3}, SpecError,
+     r"net: unknown key\(s\) 'latent'; valid keys here: channels, width, latent_dim, beta"),
 ])
 def test_bad_job_raises_typed_errors(model: str, preset: str, overrides: dict, error: type,
                                      match: str, tmp_path: Path) -> None:
     with pytest.raises(error, match=match):
         train(resolve(model, str(tmp_path / "none"), str(tmp_path / "run"), preset,
-                      model_overrides=overrides), progress=False)
+                      net=overrides), progress=False)
 
 
 def test_refuses_a_directory_that_is_not_a_run(block_wall: Path, tmp_path: Path) -> None:
@@ -199,5 +209,26 @@ def test_rope_cigans_default_to_the_thin_rope_reconstruction_share(
     cfg = config_of(run.run_dir)
     assert (cfg.channels, cfg.z_dim, cfg.context, cfg.recon_fg_share) == (1, 0, context, share)
     chosen = train(debug_config("cigan", data, tmp_path / "chosen", epochs=1,
-                                model_overrides={"recon_fg_share": 0.5}), progress=False)
+                                net={"recon_fg_share": 0.5}), progress=False)
     assert config_of(chosen.run_dir).recon_fg_share == 0.5  # --set still wins
+
+
+def test_the_tracker_is_the_inverse_model_on_the_cigans_pairs_with_the_domains_symmetries(
+        block_wall: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    gan = train(debug_config("cigan", block_wall, tmp_path / "gan", epochs=1), progress=False)
+    run = tmp_path / "tracker"
+    assert main(vpa_train("tracker", str(block_wall), "--cigan", gan.run_dir, "--out",
+                          str(run), "--epochs", "1", "--json")) == 0
+    assert json.loads(capsys.readouterr().out)["model"] == "tracker"
+    cfg = json.loads((run / "config.json").read_text())
+    assert (cfg["model"], cfg["cigan_images"], cfg["symmetries"]) == ("tracker", "both",
+                                                                      "domain")
+    prov = json.loads((run / "provenance.json").read_text())
+    assert prov["symmetries"] == "d4" and prov["cigan_model"] == gan.run_dir  # block-wall
+    assert json.loads((run / "model.json").read_text())["name"] == "inverse"
+    model: Any = load_model(run)
+    assert model.config.head_dims == (2,)  # an inverse model, loaded as any other
+    plain = train(debug_config("inverse", block_wall, tmp_path / "inv", epochs=1),
+                  progress=False)
+    assert json.loads((Path(plain.run_dir) / "provenance.json").read_text())["symmetries"] == (
+        "none")

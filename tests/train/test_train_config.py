@@ -15,8 +15,9 @@ from vpa.train.jobs import JOBS
 @pytest.mark.parametrize("preset", sorted(SCHEDULES))
 @pytest.mark.parametrize("model", sorted(JOBS))
 def test_every_model_and_preset_round_trips(model: str, preset: str) -> None:
-    cfg = resolve(model, "datasets/x", "runs/x", preset, model_overrides={"width": 4},
-                  seed=7)
+    cigan = "runs/c" if model == "tracker" else None
+    cfg = resolve(model, "datasets/x", "runs/x", preset, net={"width": 4}, seed=7,
+                  cigan_model=cigan)
     assert (cfg.model, cfg.preset, cfg.seed) == (model, preset, 7)
     assert TrainConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
 
@@ -34,9 +35,12 @@ def test_model_schedule_on_top_of_the_preset_and_overrides_on_top_of_both() -> N
 @pytest.mark.parametrize(("kwargs", "match"), [
     ({"preset": "huge"}, "preset 'huge' is not one of"),
     ({"epochs": 0}, "epochs must be >= 1, got 0"),
-    ({"val_fraction": 1.0}, r"val_fraction must be in \[0, 1\)"),
+    ({"val_fraction": 1.0}, r"val_fraction must be < 1, got 1.0"),
     ({"device": "tpu"}, "device 'tpu'"),
-    ({"learning_rate": 1.0}, r"unknown key\(s\) \['learning_rate'\]"),
+    ({"learning_rate": 1.0}, r"unknown key\(s\) 'learning_rate'; valid keys here: model,"),
+    ({"lr": float("nan")}, r"^train config: lr must be a finite number, got nan$"),
+    ({"threads": -2}, r"^train config: threads must be >= 0, got -2$"),
+    ({"symmetries": "d4"}, r"symmetries 'd4' is for the inverse model"),
 ])
 def test_bad_config_is_a_spec_error(kwargs: dict, match: str) -> None:
     with pytest.raises(SpecError, match=match):

@@ -105,7 +105,8 @@ def test_resume_refuses_other_config_or_data(block_wall: Path, tmp_path: Path) -
     shutil.copytree(block_wall, data)
     run = tmp_path / "run"
     train(debug_config("vae", data, run, epochs=1), progress=False)
-    with pytest.raises(TrainError, match=r"different config \(lr differ\)"):
+    with pytest.raises(TrainError,
+                       match=r"different config \(lr differs: 0.0002 there, 0.001 now\)"):
         train(debug_config("vae", data, run, epochs=2, lr=1e-3), progress=False)
     # a run begun before a config field existed (cigan_images) resumes with its default
     saved = json.loads((run / "config.json").read_text())
@@ -125,14 +126,14 @@ def test_resume_compares_the_model_it_rebuilds_not_the_overrides(block_wall: Pat
     # --set restores it, and accept other overrides that rebuild the same model.
     run = tmp_path / "run"
     train(debug_config("cigan", block_wall, run, epochs=1,
-                       model_overrides={"d_batchnorm": True}), progress=False)
+                       net={"d_batchnorm": True}), progress=False)
     with pytest.raises(TrainError, match=r"\(d_batchnorm; .*resume with --set "
-                                         r"d_batchnorm=true, or choose another --out"):
+                                         r"net.d_batchnorm=true, or choose another --out"):
         train(debug_config("cigan", block_wall, run, epochs=2,
-                           model_overrides={"d_batchnorm": False}), progress=False)
+                           net={"d_batchnorm": False}), progress=False)
     width = json.loads((run / "model.json").read_text())["config"]["width"]
     again = train(debug_config("cigan", block_wall, run, epochs=2,  # other overrides, same model
-                               model_overrides={"d_batchnorm": True, "width": width}),
+                               net={"d_batchnorm": True, "width": width}),
                   progress=False)
     assert again.resumed_from_epoch == 1
 
@@ -147,8 +148,8 @@ def test_resume_accepts_a_model_json_older_than_a_new_field(block_wall: Path,
     saved = json.loads(path.read_text())
     del saved["config"]["interp_fraction"]  # as a model.json written before the field
     path.write_text(json.dumps(saved))
-    with pytest.raises(TrainError, match=r"\(interp_fraction; .*--set interp_fraction=0.0"):
+    with pytest.raises(TrainError, match=r"\(interp_fraction; .*--set net.interp_fraction=0.0"):
         train(debug_config("cigan", block_wall, run, epochs=2,
-                           model_overrides={"interp_fraction": 0.5}), progress=False)
+                           net={"interp_fraction": 0.5}), progress=False)
     again = train(debug_config("cigan", block_wall, run, epochs=2), progress=False)
     assert again.resumed_from_epoch == 1

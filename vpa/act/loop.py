@@ -29,114 +29,22 @@ import hashlib
 import json
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from vpa.act.config import METHODS as METHODS  # re-exported
+from vpa.act.config import ActConfig, ActMethod, Switch
+from vpa.act.config import paper_config as paper_config  # re-exported
 from vpa.act.control import InverseController
 from vpa.act.execution_log import ExecutionLog
 from vpa.act.runs import Models
 from vpa.act.task import Task, make_task_env
-from vpa.config import known_fields
-from vpa.errors import ModelError, PlanError, SpecError
+from vpa.errors import ModelError, PlanError
 from vpa.plan.decode import reconstruct
-from vpa.plan.planner import (
-    GRAPH_PLANNERS,
-    PLANNERS,
-    PlanConfig,
-    Planner,
-    PlanResult,
-    check_select,
-)
-
-METHODS = ("vpa", "inverse-only")
-_ACT_OWNED = ("planner", "waypoints", "samples", "select", "seed")
-
-
-@dataclass(frozen=True)
-class ActConfig:
-    """One execution's settings.
-
-    Attributes:
-        method: ``vpa`` (plan, then track the plan) or ``inverse-only`` (track the goal).
-        planner: ``interpolate``, ``astar``, ``graph`` or ``graph-frames`` (A* over the
-            encodings of the CIGAN's recorded frames; ours, :mod:`vpa.plan.graph`).
-        steps_per_waypoint: inverse-model steps toward each waypoint.
-        replan: replan from each new observation (True) or advance on the plan (False).
-        max_steps: step budget (actions).
-        n_plan_samples: candidate plans generated per planning call.
-        select: ``auto`` (autoselect score), ``first``, or ``index:K`` (execute candidate K;
-            the evaluator's "hand-selected" is the best K by true outcome).
-        seed: seeds planning (each replan uses seed + 1009·plan count).
-        waypoints: transitions of an interpolated plan.
-        plan_options: further :class:`PlanConfig` fields, e.g. ``{"astar": {"max_nodes":
-            200}, "encode": {"restarts": 4}}`` (not the ones above).
-        stop_at_success: stop as soon as the state is within the success threshold (True), or
-            run on to the end of the plan / the budget, so that the final distance measures
-            how close the method gets (the paper's L2 column).
-        final_approach: VPA only: once the plan is tracked, spend the steps left acting
-            toward the real goal image (False: stop at the plan's end, as the paper).
-        reconstruct_observation: VPA only (ours): track an imagined plan's waypoints from the
-            CIGAN's image of the observation, G(z, Q(o), Q(o)) with the plan's z, so that both
-            images the inverse model compares are G's (a plan of recorded frames,
-            ``graph-frames``, is tracked from the real observation).
-    """
-
-    method: str = "vpa"
-    planner: str = "interpolate"
-    steps_per_waypoint: int = 1
-    replan: bool = False
-    max_steps: int = 100
-    n_plan_samples: int = 8
-    select: str = "auto"
-    seed: int = 0
-    waypoints: int = 16
-    plan_options: dict[str, Any] = field(default_factory=dict)
-    stop_at_success: bool = True
-    final_approach: bool = False
-    reconstruct_observation: bool = False
-
-    def __post_init__(self) -> None:
-        problems = []
-        if self.method not in METHODS:
-            problems.append(f"method {self.method!r} is not one of {METHODS}")
-        if self.planner not in PLANNERS:
-            problems.append(f"planner {self.planner!r} is not one of {PLANNERS}")
-        for name in ("steps_per_waypoint", "max_steps", "n_plan_samples", "waypoints"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                problems.append(f"{name} must be an int >= 1, got {value!r}")
-        for name in ("replan", "stop_at_success", "final_approach", "reconstruct_observation"):
-            if not isinstance(getattr(self, name), bool):
-                problems.append(f"{name} must be true or false, got {getattr(self, name)!r}")
-        sel = check_select(self.select)
-        if sel:
-            problems.append(sel)
-        owned = sorted(set(self.plan_options) & set(_ACT_OWNED))
-        if owned:
-            problems.append(f"plan_options {owned} are ActConfig fields; set them there")
-        if problems:
-            raise SpecError("act config: " + "; ".join(problems))
-        _ = self.plan_config  # validates plan_options (unknown keys, bad values)
-
-    @property
-    def plan_config(self) -> PlanConfig:
-        """The planner's config."""
-        return PlanConfig.from_dict({**self.plan_options, "planner": self.planner,
-                                     "waypoints": self.waypoints,
-                                     "samples": self.n_plan_samples, "select": self.select,
-                                     "seed": self.seed})
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-able dict of every field."""
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> ActConfig:
-        """Build from a dict; unknown keys raise SpecError."""
-        return cls(**known_fields(cls, data, "act config"))
+from vpa.plan.planner import GRAPH_PLANNERS, Planner, PlannerKind, PlanResult
 
 
 @dataclass
@@ -169,7 +77,8 @@ class ExecutionResult:
 
 
 def episode_id_for(task: Task, cfg: ActConfig, models: Models) -> str:
-    """``<task_id>-<method>-<8 hex>``: the hash covers the task, the config and the models."""
+    """``<task_id>-<method>-<8 hex>``: the hash covers the task, the config (as it runs:
+    :meth:`ActConfig.for_domain`, :meth:`ActConfig.for_models`) and the models."""
     blob = json.dumps({"task": task.to_dict(), "cfg": cfg.to_dict(),
                        "models": models.provenance}, sort_keys=True, default=str)
     return f"{task.task_id}-{cfg.method}-{hashlib.sha256(blob.encode()).hexdigest()[:8]}"
@@ -235,7 +144,8 @@ def run_task(task: Task, models: Models, cfg: ActConfig, out_dir: str | Path, *,
         LogWriteError: the episode exists already.
     """
     t0 = time.perf_counter()
-    vpa = cfg.method == "vpa"
+    cfg = cfg.for_domain(task.domain).for_models(models)  # the settings that run, logged
+    vpa = cfg.method is ActMethod.VPA
     if vpa and (plan is None or cfg.replan):
         models.require_cigan("method 'vpa'" if plan is None else "replanning")
     models.check_domain(task.domain)
@@ -258,11 +168,11 @@ def run_task(task: Task, models: Models, cfg: ActConfig, out_dir: str | Path, *,
         eid = episode_id or episode_id_for(task, cfg, models)
         with ExecutionLog(out_dir, eid, domain=task.domain, env_params=env.params(),
                           action_names=env.action_names, state_names=env.state_names,
-                          image_shape=env.image_shape, method=cfg.method, extra=facts_extra,
+                          image_shape=env.image_shape, method=cfg.method.value, extra=facts_extra,
                           seed=cfg.seed) as log:
             log.start(goal_image=goal_image, context=context,
                       detail={"task_id": task.task_id, "reset_seed": task.reset_seed})
-            run = _Run(env, log, goal_state, cfg.max_steps, cfg.stop_at_success)
+            run = _Run(env, log, goal_state, cfg.budget, cfg.stop_at_success)
             if run.stop:
                 reason = "success"
             elif vpa:
@@ -293,7 +203,7 @@ def _track_plans(run: _Run, models: Models, cfg: ActConfig, controller: InverseC
     """VPA: plan, track waypoint by waypoint, advance or replan; returns the stop reason."""
     planner = None
     if models.cigan is not None:
-        plan_cfg = cfg.plan_config
+        plan_cfg = cfg.plan
         graph = (models.latent_graph(plan_cfg.graph) if plan_cfg.planner in GRAPH_PLANNERS
                  else None)
         planner = Planner(models.cigan, plan_cfg, classifier=models.classifier,
@@ -311,16 +221,16 @@ def _track_plans(run: _Run, models: Models, cfg: ActConfig, controller: InverseC
             run.log.event(run.step, "no_plan", {"error": str(exc)})
             return None
         goal_enc = result.goal
-        run.log.plan(run.step, result, {"steps_per_waypoint": cfg.steps_per_waypoint,
+        run.log.plan(run.step, result, {"steps_per_waypoint": cfg.per_waypoint,
                                         "seconds": result.timings.get("total", 0.0)})
         return result
 
     current = given
     if current is not None:
-        run.log.plan(run.step, current, {"steps_per_waypoint": cfg.steps_per_waypoint,
+        run.log.plan(run.step, current, {"steps_per_waypoint": cfg.per_waypoint,
                                          "given": True})
     else:
-        current = make_plan(cfg.waypoints)
+        current = make_plan(cfg.plan.waypoints)
     if current is None:
         return "no_plan"
     targets = list(current.plan.images[1:])  # waypoint 0 is the current observation
@@ -328,7 +238,8 @@ def _track_plans(run: _Run, models: Models, cfg: ActConfig, controller: InverseC
 
     def view(plan: PlanResult) -> Callable[[np.ndarray], np.ndarray]:
         """How the tracker sees the observation while following ``plan``."""
-        if not cfg.reconstruct_observation or cigan is None or plan.planner == "graph-frames":
+        if (cfg.reconstruct_observation is not Switch.ON or cigan is None
+                or plan.planner == PlannerKind.GRAPH_FRAMES):
             return lambda obs: obs
         noise = plan.plan.noise
         return lambda obs: reconstruct(cigan, obs, noise, context)
@@ -336,7 +247,7 @@ def _track_plans(run: _Run, models: Models, cfg: ActConfig, controller: InverseC
     seen = view(current)
     while targets:
         target = targets.pop(0)
-        for _ in range(cfg.steps_per_waypoint):
+        for _ in range(cfg.per_waypoint):
             if run.out_of_steps:
                 return "budget"
             shown = seen(run.obs)
@@ -351,6 +262,6 @@ def _track_plans(run: _Run, models: Models, cfg: ActConfig, controller: InverseC
                 targets = list(fresh.plan.images[1:])
                 seen = view(fresh)
     if cfg.final_approach:
-        run.log.event(run.step, "final_approach", {"steps_left": cfg.max_steps - run.step})
+        run.log.event(run.step, "final_approach", {"steps_left": cfg.budget - run.step})
         return _track_goal(run, goal_controller, goal_image)
     return "goal"

@@ -9,8 +9,6 @@
 from __future__ import annotations
 
 import json
-import sys
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -216,26 +214,3 @@ def parse_model_arg(model: str | None, cigan: str | None = None, inverse: str | 
     parts += [""] * (3 - len(parts))
     return (cigan or parts[0] or None, inverse or parts[1] or None,
             classifier or parts[2] or None)
-
-
-def tracker_defaults(models: Models, act: Mapping[str, Any], say: bool = True
-                     ) -> dict[str, Any]:
-    """ActConfig fields the loaded models ask for, unless ``act`` sets them.
-
-    A tracker trained on the CIGAN's image pairs (``--cigan-images both``) tracks from G's
-    image of the observation (``reconstruct_observation``); it was measured at 38% instead of
-    76% on two-block without it (session 5). Says so, and warns when the tracker was trained
-    on another CIGAN's images, in one line each on stderr.
-    """
-    out: dict[str, Any] = {}
-    if say and (problem := models.tracker_mismatch()):
-        print(f"warning: {problem}", file=sys.stderr)
-    if models.tracker_draws_both and "reconstruct_observation" not in act:
-        out["reconstruct_observation"] = True
-        if say:
-            print(f"note: {models.provenance['inverse']['path']} was trained on the CIGAN's "
-                  "image pairs (--cigan-images both), so VPA tracks from G's image of each "
-                  "observation (reconstruct_observation; off: `vpa eval --set "
-                  "reconstruct_observation=false`, `vpa act --reconstruct-observation off`)",
-                  file=sys.stderr)
-    return out

@@ -33,15 +33,17 @@ import re
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 import torch
 from torch import Tensor, nn
 
+from vpa import domains
 from vpa.act.execution_log import ExecutionLog
 from vpa.act.loop import ExecutionResult
 from vpa.act.task import Task, make_task_env
+from vpa.baselines.config import FQIConfig as FQIConfig  # re-exported
 from vpa.constants import STREAM_LABELLED
 from vpa.errors import ModelError, SpecError
 from vpa.images import to_tensor
@@ -49,6 +51,9 @@ from vpa.models import qnet
 from vpa.models.common import ACTION, ACTION_CHOICE, GOAL, NEXT_STATE, REWARD, STATE, TARGET
 from vpa.models.registry import make_config
 from vpa.models.vae import VAE
+
+DEFAULT_FQI = FQIConfig()
+"""The ``small`` schedule, the default of :func:`fit_q` and :func:`run_batch_rl`."""
 
 METHOD_PREFIX = "batch-rl"
 STATE_KINDS = ("positions", "image")
@@ -149,79 +154,6 @@ PAPER_VARIANTS: tuple[BatchRLVariant, ...] = tuple(
 
 
 # --- the fitting schedule -------------------------------------------------------------------
-@dataclass(frozen=True)
-class FQIConfig:
-    """Fitted Q-iteration: network size, iterations, optimiser (the paper gives no numbers).
-
-    Attributes:
-        net_preset: the Q network's size preset (:mod:`vpa.models.qnet`).
-        hidden: hidden widths replacing the preset's (empty: the preset's).
-        iterations: fitted-Q iterations (Q_{k+1} fitted to the backup of Q_k); the first
-            one fits the reward alone (Q_0 = 0).
-        steps_per_iteration: gradient steps fitting one iterate (a batch each).
-        batch_size: transitions per step.
-        lr: Adam learning rate.
-        discount: gamma of the backup.
-        n_action_samples: actions sampled per next state for the max in the backup.
-        n_act_samples: actions sampled per step by the greedy policy.
-        seed: seeds the network, the batches and the sampled actions (and the data subset).
-        threads: torch CPU threads while fitting (0: leave torch's setting).
-    """
-
-    net_preset: str = "small"
-    hidden: tuple[int, ...] = (64, 64)
-    iterations: int = 8
-    steps_per_iteration: int = 100
-    batch_size: int = 128
-    lr: float = 1e-3
-    discount: float = 0.9
-    n_action_samples: int = 16
-    n_act_samples: int = 1000
-    seed: int = 0
-    threads: int = 0
-
-    PRESETS: ClassVar[dict[str, dict[str, Any]]] = {
-        "debug": {"net_preset": "debug", "hidden": (), "iterations": 2, "steps_per_iteration": 5,
-                  "batch_size": 16, "n_action_samples": 4, "n_act_samples": 16},
-        "small": {},
-        "paper": {"net_preset": "paper", "hidden": (), "iterations": 20, "steps_per_iteration": 300,
-                  "batch_size": 256, "n_action_samples": 100},
-    }
-
-    def __post_init__(self) -> None:
-        names = ("iterations", "steps_per_iteration", "batch_size", "n_action_samples",
-                 "n_act_samples")
-        problems = [f"{k} must be >= 1, got {getattr(self, k)}" for k in names
-                    if getattr(self, k) < 1]
-        if not 0.0 <= self.discount < 1.0:
-            problems.append(f"discount must be in [0, 1), got {self.discount}")
-        if self.lr <= 0:
-            problems.append(f"lr must be > 0, got {self.lr}")
-        if self.net_preset not in qnet.PRESETS:
-            problems.append(f"net_preset {self.net_preset!r} is not one of {sorted(qnet.PRESETS)}")
-        if problems:
-            raise SpecError(f"FQIConfig: {'; '.join(problems)}")
-
-    @classmethod
-    def preset(cls, name: str, **overrides: Any) -> FQIConfig:
-        """The ``debug``, ``small`` or ``paper`` schedule with ``overrides``.
-
-        Raises:
-            SpecError: unknown preset or key.
-        """
-        if name not in cls.PRESETS:
-            raise SpecError(f"FQIConfig: preset {name!r} is not one of {sorted(cls.PRESETS)}")
-        allowed = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(overrides) - allowed)
-        if unknown:
-            raise SpecError(f"FQIConfig: unknown key(s) {unknown}; allowed: {sorted(allowed)}")
-        return cls(**{**cls.PRESETS[name], **overrides})
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-able."""
-        return dataclasses.asdict(self)
-
-
 # --- the data -------------------------------------------------------------------------------
 @dataclass
 class LabelledData:
@@ -418,7 +350,8 @@ def true_distances(domain: str, states: np.ndarray, goal: np.ndarray) -> np.ndar
     Blocks: the L2 norm of the difference; the rope: the mean per-link L2 distance.
     """
     diff = np.asarray(states, np.float64) - np.asarray(goal, np.float64)[None, :]
-    if domain.startswith("rope"):
+    p = domains.find(domain)
+    if p is not None and p.distance == "mean_link_l2":
         per_link = diff.reshape(diff.shape[0], -1, 2)
         return np.hypot(per_link[..., 0], per_link[..., 1]).mean(axis=1)
     return np.linalg.norm(diff, axis=1)
@@ -521,7 +454,7 @@ class FittedQ:
         return self.unscale_actions(best.action)[0], choice, float(best.value[0])
 
 
-def fit_q(data: LabelledData, goal: Goal, config: FQIConfig = FQIConfig()) -> FittedQ:
+def fit_q(data: LabelledData, goal: Goal, config: FQIConfig = DEFAULT_FQI) -> FittedQ:
     """Fit a Q network to one goal by fitted Q-iteration over the labelled transitions.
 
     Args:
@@ -618,7 +551,7 @@ def goal_of(data: LabelledData, goal_state: np.ndarray, goal_image: np.ndarray) 
 
 
 def run_batch_rl(task: Task, data: LabelledData, out_dir: str | Path, *,
-                 config: FQIConfig = FQIConfig(), max_steps: int = 100,
+                 config: FQIConfig = DEFAULT_FQI, max_steps: int = 100,
                  episode_id: str | None = None,
                  extra: dict[str, Any] | None = None) -> ExecutionResult:
     """Fit Q to the task's goal, act greedily, and log the run as an execution episode.

@@ -13,10 +13,18 @@ import json
 from pathlib import Path
 from typing import Any
 
-from vpa.cli.plan import add_model_arguments, parse_sets
+from vpa.act.config import ActConfig
+from vpa.cli._options import add_flags, add_set, flag_values
+from vpa.cli.plan import add_model_arguments, parse_params
+from vpa.plan.config import PlanConfig
 
 NAME = "act"
 HELP = "run the VPA loop or the inverse-only baseline on tasks; log each run as an episode"
+
+
+ACT_FLAGS = ("method", "steps_per_waypoint", "replan", "max_steps", "final_approach",
+             "reconstruct_observation")
+PLAN_FLAGS = ("planner", "waypoints", "samples", "select", "seed")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -27,34 +35,40 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     src.add_argument("--seed", help="random task(s): S, or A:B for seeds A..B-1")
     src.add_argument("--plan", type=Path, help="a plan file (vpa plan --out) to execute")
     add_model_arguments(p)
-    p.add_argument("--method", default="vpa", help="vpa | inverse-only")
     p.add_argument("--goal-inverse", metavar="RUN",
                    help="a second inverse-model run that acts toward the real goal image "
-                        "(inverse-only, --final-approach); --inverse then tracks the plan's "
+                        "(inverse-only, the final approach); --inverse then tracks the plan's "
                         "waypoints (e.g. one trained with `vpa train inverse --cigan`)")
     p.add_argument("--out", required=True, type=Path, help="folder of the execution episodes")
     p.add_argument("--env-param", action="append", default=[], metavar="KEY=VALUE",
-                   help="make_env parameter for --seed tasks, e.g. --env-param wall=random")
-    p.add_argument("--planner", default="interpolate",
-                   help="interpolate | astar | graph (A* over the CIGAN's encoded training "
-                        "frames; ours) | graph-frames (the same path shown as the recorded "
-                        "frames)")
-    p.add_argument("--waypoints", type=int, default=16, help="interpolation: transitions")
-    p.add_argument("--steps-per-waypoint", type=int, default=1)
-    p.add_argument("--replan", action="store_true", help="replan from every new observation")
-    p.add_argument("--final-approach", action="store_true",
-                   help="after the plan, spend the steps left on the real goal image "
-                        "(not in the paper)")
-    p.add_argument("--reconstruct-observation", choices=("auto", "on", "off"), default="auto",
-                   help="track an imagined plan from G's image of the observation (auto: when "
-                        "the inverse model was trained with --cigan-images both)")
-    p.add_argument("--max-steps", type=int, default=100, help="step budget")
-    p.add_argument("--samples", type=int, default=8, help="candidate plans per planning call")
-    p.add_argument("--select", default="auto", help="auto | first | index:K")
-    p.add_argument("--plan-seed", type=int, default=0, help="planning seed")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="other plan settings, e.g. --set astar.max_nodes=200")
+                   help="make_env parameter for --seed tasks (a TOML literal value), e.g. "
+                        "--env-param wall=random")
+    p.add_argument("--preset", choices=sorted(ActConfig.PRESET_TABLE), default="best",
+                   help="best: the best configuration measured (graph plan, tracking from G's "
+                        "images where the tracker was trained on them, final approach, the "
+                        "domain's graph settings); paper: the paper's VPA (its planner for the "
+                        "domain, no final approach) (default: best)")
+    add_flags(p, ActConfig, ACT_FLAGS, defaults={"steps_per_waypoint": "the domain's",
+                                                 "max_steps": "the domain's",
+                                                 "final_approach": "the preset's",
+                                                 "reconstruct_observation": "the preset's"})
+    add_flags(p, PlanConfig, PLAN_FLAGS, flags={"seed": "--plan-seed"},
+              defaults={"planner": "the preset's: graph, or the paper's for the domain"})
+    add_set(p, "plan.graph.redraw_retries=20 --set plan.astar.max_nodes=200",
+            "ActConfig field (the planner's under plan.)")
     p.add_argument("--json", action="store_true", help="print the results as JSON")
+
+
+def act_config(args: argparse.Namespace, domain: str) -> ActConfig:
+    """The execution settings: the preset, the flags given, then ``--set``."""
+    from vpa.act.config import paper_config
+
+    cfg = paper_config(domain) if args.preset == "paper" else ActConfig.preset(args.preset)
+    plan = flag_values(args, PlanConfig, PLAN_FLAGS)
+    if plan:
+        cfg = cfg.replace(plan=cfg.plan.replace(**plan))
+    acts = flag_values(args, ActConfig, ACT_FLAGS)
+    return (cfg.replace(**acts) if acts else cfg).override(args.set)
 
 
 def _seeds(text: str) -> list[int]:
@@ -97,18 +111,21 @@ def _tasks(args: argparse.Namespace) -> tuple[list[Any], Any]:
         if wrong:
             raise SpecError(f"{args.task}: tasks {wrong} are not {args.domain} tasks")
         return tasks, None
-    params = parse_sets(args.env_param)
+    params = parse_params(args.env_param, "--env-param")
     return [sample_task(args.domain, s, params) for s in _seeds(args.seed)], None
 
 
 def run(args: argparse.Namespace) -> int:
     """Run ``vpa act``."""
+    import sys
+
     import torch
 
-    from vpa.act.loop import ActConfig, run_task
-    from vpa.act.runs import Models, parse_model_arg, tracker_defaults
+    from vpa.act.loop import run_task
+    from vpa.act.runs import Models, parse_model_arg
     from vpa.errors import ModelError
 
+    cfg = act_config(args, args.domain)  # a bad setting fails before anything loads
     if args.threads:
         torch.set_num_threads(args.threads)
     cigan, inverse, classifier = parse_model_arg(args.model, args.cigan, args.inverse,
@@ -119,16 +136,11 @@ def run(args: argparse.Namespace) -> int:
     tasks, plan_file = _tasks(args)
     models = Models.load(cigan, inverse, classifier, device=args.device,
                          goal_inverse=args.goal_inverse)
-    explicit = ({} if args.reconstruct_observation == "auto"
-                else {"reconstruct_observation": args.reconstruct_observation == "on"})
-    cfg = ActConfig(method=args.method, planner=args.planner,
-                    steps_per_waypoint=args.steps_per_waypoint, replan=args.replan,
-                    final_approach=args.final_approach, max_steps=args.max_steps,
-                    n_plan_samples=args.samples, select=args.select,
-                    seed=args.plan_seed, waypoints=args.waypoints,
-                    plan_options=parse_sets(args.set),
-                    **{**tracker_defaults(models, explicit, say=args.method == "vpa"),
-                       **explicit})
+    if cfg.method == "vpa" and (problem := models.tracker_mismatch()):
+        print(f"warning: {problem}", file=sys.stderr)
+    cfg = cfg.for_domain(args.domain).for_models(models)
+    print(f"configuration: {cfg.describe()} (preset {args.preset}; change it with --set KEY="
+          "VALUE, --preset paper for the paper's)", file=sys.stderr)
     results = []
     for task in tasks:
         extra = {"plan_file": str(plan_file.path)} if plan_file is not None else None
@@ -142,10 +154,11 @@ def run(args: argparse.Namespace) -> int:
     n_ok = sum(r.success for r in results)
     mean_d = sum(r.final_distance for r in results) / len(results)
     if args.json:
-        print(json.dumps({"results": [r.to_dict() for r in results], "success_rate":
+        print(json.dumps({"configuration": cfg.to_dict(),
+                          "results": [r.to_dict() for r in results], "success_rate":
                           n_ok / len(results), "mean_final_distance": mean_d}, indent=2))
     elif len(results) > 1:
-        print(f"{args.method}: {n_ok}/{len(results)} successes, mean final distance "
+        print(f"{cfg.method}: {n_ok}/{len(results)} successes, mean final distance "
               f"{mean_d:.3f}")
     if not args.json:
         print(f"look at it: vpa replay {args.out} --spawn")

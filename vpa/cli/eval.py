@@ -14,28 +14,16 @@ import argparse
 import json
 import sys
 
+from vpa.cli._options import add_flags, add_set, flag_values
+from vpa.evaluate.config import EvalConfig
+from vpa.evaluate.methods import split_methods
+
 NAME = "eval"
 HELP = ("run a task suite with each method (vpa, vpa:hand, inverse-only, batch-rl:...), log "
         "every execution, report the paper's tables; resumable")
 
 
-def _value(text: str) -> object:
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError:
-        return text
-
-
-def _pairs(items: list[str], flag: str) -> dict[str, object]:
-    from vpa.errors import SpecError
-
-    out = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        if not sep or not key:
-            raise SpecError(f"{flag} {item!r}: expected KEY=VALUE, e.g. {flag} max_steps=80")
-        out[key] = _value(text)
-    return out
+FLAGS = ("tasks", "hand_candidates", "seed", "device", "threads", "rl_preset")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -43,11 +31,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("suite", nargs="?",
                    help="suite file or kind: two-block | block-wall | rope-static | rope-moving")
     p.add_argument("--methods", action="append", default=[],
-                   help="comma-separated: vpa, vpa:hand, vpa:first (each also as vpa+final..., "
-                        "the steps left after the plan toward the real goal, and with a planner "
-                        "first: vpa+graph, vpa+graph-frames+final, vpa+astar:hand), inverse-only, "
-                        "batch-rl:STATE,REWARD,COUNT (e.g. batch-rl:positions,real-r,2k), "
-                        "batch-rl (the six of Table I)")
+                   help="comma-separated (default: best,inverse-only): best (the best "
+                        "configuration measured: vpa+graph+final, a graph plan, tracked from "
+                        "G's images where the tracker was trained on them, then the final "
+                        "approach), vpa, vpa:hand, vpa:first (the paper's VPA: its planner for "
+                        "the domain; each also as vpa+final..., and with a planner first: "
+                        "vpa+graph, vpa+astar:hand), inverse-only, batch-rl:STATE,REWARD,COUNT "
+                        "(e.g. batch-rl:positions,real-r,2k), batch-rl (the six of Table I)")
     p.add_argument("--out", help="run folder (an existing run is resumed)")
     p.add_argument("--model", help="CIGAN[,INVERSE[,CLASSIFIER]] runs, as `vpa act --model`")
     p.add_argument("--cigan", help="CIGAN run (vpa)")
@@ -55,23 +45,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--classifier", help="classifier run (plan autoselection, A* pruning)")
     p.add_argument("--goal-inverse", metavar="RUN",
                    help="a second inverse-model run that acts toward the real goal image "
-                        "(inverse-only and the +final approach); --inverse then tracks the "
+                        "(inverse-only and the final approach); --inverse then tracks the "
                         "plans' waypoints")
     p.add_argument("--vae", help="VAE run (batch-rl image variants)")
     p.add_argument("--dataset", help="labelled dataset (batch-rl); with --check-suite: the "
                                      "recording the tasks must be unseen by")
-    p.add_argument("--tasks", type=int, default=0, help="the first N tasks (default: all)")
-    p.add_argument("--hand-candidates", type=int, default=0,
-                   help="plans executed per task by vpa:hand (default: n_plan_samples)")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="ActConfig field for every task, e.g. --set max_steps=80")
-    p.add_argument("--rl-preset", default="small", help="FQI schedule: debug | small | paper")
-    p.add_argument("--rl-set", action="append", default=[], metavar="KEY=VALUE",
-                   help="FQIConfig field, e.g. --rl-set iterations=20")
-    p.add_argument("--seed", type=int, help="planning and batch-RL seed (default 0; with "
-                                            "--make-suite: the suite's seed)")
-    p.add_argument("--device", default="cpu", help="cpu | cuda")
-    p.add_argument("--threads", type=int, default=0, help="torch CPU threads")
+    add_flags(p, EvalConfig, FLAGS, defaults={"seed": "0; with --make-suite: the suite's"})
+    add_set(p, "act.max_steps=80 --set act.plan.graph.redraw_retries=20 --set "
+               "rl.iterations=20", "EvalConfig field (the execution's under act., batch RL's "
+               "under rl.)")
     p.add_argument("--no-figure", action="store_true", help="skip report.png")
     p.add_argument("--make-suite", metavar="KIND", help="generate a suite file and exit")
     p.add_argument("--write", metavar="PATH",
@@ -84,7 +66,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def _make_suite(args: argparse.Namespace) -> int:
     from vpa.evaluate.suites import SUITES_DIR, check_suite, make_suite
 
-    suite = make_suite(args.make_suite, seed=args.seed, tasks=args.tasks or None)
+    given = flag_values(args, EvalConfig, ("seed", "tasks"))
+    suite = make_suite(args.make_suite, seed=given.get("seed"), tasks=given.get("tasks") or None)
     problems = check_suite(suite)
     path = suite.save(args.write or SUITES_DIR / f"{args.make_suite}.json")
     summary = {"path": str(path), "name": suite.name, "tasks": len(suite.tasks),
@@ -125,30 +108,34 @@ def run(args: argparse.Namespace) -> int:
         return _make_suite(args)
     if args.check_suite:
         return _check_suite(args)
-    if not args.suite or not args.out or not args.methods:
-        raise SpecError("vpa eval needs SUITE, --methods and --out (or --make-suite KIND); "
-                        "e.g. vpa eval block-wall --methods vpa,inverse-only --model "
-                        "runs/cigan,runs/inverse --out runs/eval-bw")
+    if not args.suite or not args.out:
+        raise SpecError("vpa eval needs SUITE and --out (or --make-suite KIND); e.g. vpa eval "
+                        "block-wall --cigan runs/cigan --inverse runs/inverse --out "
+                        "runs/eval-bw")
     from vpa.act.runs import parse_model_arg
-    from vpa.evaluate.run import EvalConfig, evaluate
+    from vpa.evaluate.run import evaluate
 
     cigan, inverse, classifier = parse_model_arg(args.model, args.cigan, args.inverse,
                                                  args.classifier)
-    cfg = EvalConfig(suite=args.suite, methods=tuple(args.methods), out=args.out,
-                     cigan=cigan or "", inverse=inverse or "", classifier=classifier or "",
-                     goal_inverse=args.goal_inverse or "", vae=args.vae or "",
-                     dataset=args.dataset or "", tasks=args.tasks,
-                     hand_candidates=args.hand_candidates, act=_pairs(args.set, "--set"),
-                     rl_preset=args.rl_preset, rl=_pairs(args.rl_set, "--rl-set"),
-                     seed=0 if args.seed is None else args.seed, device=args.device,
-                     threads=args.threads, figure=not args.no_figure)
+    values = {"suite": args.suite, "out": args.out, "cigan": cigan or "",
+              "inverse": inverse or "", "classifier": classifier or "",
+              "goal_inverse": args.goal_inverse or "", "vae": args.vae or "",
+              "dataset": args.dataset or "", **flag_values(args, EvalConfig, FLAGS)}
+    if args.methods:
+        values["methods"] = split_methods(",".join(args.methods))
+    if args.no_figure:
+        values["figure"] = False
+    cfg = EvalConfig.from_dict(values).override(args.set)
     result = evaluate(cfg, progress=None if not args.json else False)
     if args.json:
         print(json.dumps({"ran": result.ran, "skipped": result.skipped,
                           "seconds": round(result.seconds, 3),
                           "paths": {k: str(v) for k, v in result.paths.items()},
+                          "configurations": result.configurations,
                           "report": result.report.to_dict()}, indent=1))
     else:
+        for name, line in result.configurations.items():
+            print(f"configuration of {name}: {line}", file=sys.stderr)
         print(result.report.markdown())
         print(f"ran {result.ran} execution(s), {result.skipped} already logged, in "
               f"{result.seconds:.1f} s", file=sys.stderr)

@@ -11,34 +11,33 @@ import argparse
 import json
 from typing import Any
 
+from vpa.act.config import ActConfig
+from vpa.cli._options import add_flags, add_set, flag_values
+from vpa.plan.config import PlanConfig
+
 NAME = "plan"
 HELP = "imagine a visual plan from a start to a goal image and write it as plan.mcap"
 
+PLAN_FLAGS = ("planner", "waypoints", "samples", "select", "seed")
+BEST_PLAN = ActConfig().plan
+"""The plan settings ``vpa act`` plans with by default (the best measured)."""
 
-def parse_sets(items: list[str]) -> dict[str, Any]:
-    """``KEY=VALUE`` items (dotted keys nest: ``astar.max_nodes=200``) → a dict.
+
+def parse_params(items: list[str], flag: str) -> dict[str, Any]:
+    """``KEY=VALUE`` items (a TOML literal value, as ``--set``) → a flat dict.
 
     Raises:
         SpecError: an item is not KEY=VALUE.
     """
+    from vpa.config import parse_value
     from vpa.errors import SpecError
 
     out: dict[str, Any] = {}
     for item in items:
         key, sep, text = item.partition("=")
-        if not sep or not key:
-            raise SpecError(f"--set {item!r}: expected KEY=VALUE, e.g. --set astar.max_nodes=200")
-        try:
-            value: Any = json.loads(text)
-        except json.JSONDecodeError:
-            value = text
-        node = out
-        *parents, leaf = key.split(".")
-        for part in parents:
-            node = node.setdefault(part, {})
-            if not isinstance(node, dict):
-                raise SpecError(f"--set {item!r}: {part} is not a group of settings")
-        node[leaf] = value
+        if not sep or not key.strip():
+            raise SpecError(f"{flag} {item!r}: expected KEY=VALUE, e.g. {flag} wall=random")
+        out[key.strip()] = parse_value(text.strip())
     return out
 
 
@@ -66,17 +65,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="the plan file to write, NAME.mcap")
     p.add_argument("--domain", default="", help="domain name (default: the start episode's "
                    "or the CIGAN's training domain)")
-    p.add_argument("--planner", default="interpolate",
-                   help="interpolate | astar | graph (A* over the CIGAN's encoded training "
-                        "frames; ours) | graph-frames (the same path shown as the recorded "
-                        "frames)")
-    p.add_argument("--waypoints", type=int, default=16, help="interpolation: transitions")
-    p.add_argument("--samples", type=int, default=8, help="candidate plans (noise samples)")
-    p.add_argument("--select", default="auto", help="auto | first | index:K")
-    p.add_argument("--seed", type=int, default=0, help="planning seed")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="other plan settings, e.g. --set astar.max_nodes=200 "
-                        "--set encode.restarts=16 (see vpa.plan.planner.PlanConfig)")
+    add_flags(p, PlanConfig, PLAN_FLAGS,
+              defaults={"planner": f"{BEST_PLAN.planner} (the best measured)"})
+    add_set(p, "astar.max_nodes=200 --set encode.restarts=16 --set graph.redraw_retries=20",
+            "PlanConfig field")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
 
 
@@ -87,9 +79,10 @@ def run(args: argparse.Namespace) -> int:
     from vpa.act.runs import Models, parse_model_arg, run_provenance
     from vpa.errors import ModelError, PlanError
     from vpa.plan.plan_log import write_plan_file
-    from vpa.plan.planner import GRAPH_PLANNERS, PlanConfig, Planner
+    from vpa.plan.planner import GRAPH_PLANNERS, Planner
     from vpa.plan.start_goal import load_image_source
 
+    config = BEST_PLAN.replace(**flag_values(args, PlanConfig, PLAN_FLAGS)).override(args.set)
     if args.threads:
         torch.set_num_threads(args.threads)
     cigan_run, inverse_run, classifier_run = parse_model_arg(args.model, args.cigan,
@@ -105,9 +98,6 @@ def run(args: argparse.Namespace) -> int:
                 (("cigan", cigan_run), ("classifier", classifier_run)) if r}
     if cigan is None:
         raise ModelError(f"{cigan_run}: no CIGAN loaded")
-    config = PlanConfig.from_dict({**parse_sets(args.set), "planner": args.planner,
-                                   "waypoints": args.waypoints, "samples": args.samples,
-                                   "select": args.select, "seed": args.seed})
     start = load_image_source(args.start)
     goal = load_image_source(args.goal, default_last=True)
     context = start.context
@@ -125,8 +115,8 @@ def run(args: argparse.Namespace) -> int:
     planner = Planner(cigan, config, classifier=classifier, domain=domain, graph=graph)
     result = planner.plan(start.image, goal.image, context=context)
     ctx_used = context if cigan.config.context else None
-    path = write_plan_file(args.out, result, config, start=start, goal=goal, context=ctx_used,
-                           domain=domain, models=prov)
+    path = write_plan_file(args.out, result, planner.config, start=start, goal=goal,
+                           context=ctx_used, domain=domain, models=prov)
     summary = _summary(path, result, start, goal, domain)
     if args.json:
         print(json.dumps(summary, indent=2, sort_keys=True))

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from vpa import domains
 from vpa.constants import STREAM_EXECUTION, TOPIC_PLAN_IMAGE
 from vpa.errors import LogReadError
 from vpa.evaluate.methods import outcome_label
@@ -36,7 +37,6 @@ from vpa.plan.checks import PlausibilityConfig, check_plan
 EVENT_DONE = "done"
 EVENT_REPLAN = "replan"
 EVENT_DISTANCE = "distance"
-ROPE_PREFIX = "rope"
 DEFAULT_PLAUSIBILITY = PlausibilityConfig()
 
 
@@ -148,11 +148,11 @@ def read_outcome(path: str | Path, *, plausibility: PlausibilityConfig = DEFAULT
         raise LogReadError(f"{p}: facts.extra has no task (keys: {sorted(extra)}); not written by "
                            "the act loop or the batch-RL baseline")
     method = str(extra.get("method", ""))
-    cfg = extra.get("act_config") or {}
-    select = str(cfg.get("select", "")) if isinstance(cfg, dict) else ""
-    planner = str(cfg.get("planner", "")) if isinstance(cfg, dict) else ""
+    cfg = act_settings(extra.get("act_config"))
+    select = str(cfg.get("select", ""))
+    planner = str(cfg.get("planner", ""))
     domain = str(task.get("domain", facts.domain))
-    approach = bool(cfg.get("final_approach", False)) if isinstance(cfg, dict) else False
+    approach = bool(cfg.get("final_approach", False))
     label, candidate = outcome_label(method, select, planner, domain, approach)
 
     events = reader.events()
@@ -177,7 +177,8 @@ def read_outcome(path: str | Path, *, plausibility: PlausibilityConfig = DEFAULT
     first, last = reader.time_span_ns
 
     check = None
-    if domain.startswith(ROPE_PREFIX):
+    profile = domains.find(domain)
+    if profile is not None and profile.plan_checks:
         _, images = first_plan_images(reader)
         if images:
             start = next(reader.iter_images(), (0, None))[1]
@@ -199,6 +200,22 @@ def read_outcome(path: str | Path, *, plausibility: PlausibilityConfig = DEFAULT
         start_distance=float(start_distance), steps=steps, reason=reason, plans=plans,
         seconds=(last - first) / 1e9, complete=done is not None and reader.status == "complete",
         plan_check=check, details=details)
+
+
+def act_settings(logged: Any) -> dict[str, Any]:
+    """An episode's logged act config as one flat table: the planner's settings (``plan``)
+    beside the execution's, ``reconstruct_observation`` as true/false; older episodes logged
+    them flat already."""
+    if not isinstance(logged, dict):
+        return {}
+    out = dict(logged)
+    plan = out.pop("plan", None)
+    if isinstance(plan, dict):
+        out.update({k: v for k, v in plan.items() if k in ("planner", "select", "samples",
+                                                           "waypoints", "seed")})
+    if out.get("reconstruct_observation") in ("on", "off"):
+        out["reconstruct_observation"] = out["reconstruct_observation"] == "on"
+    return out
 
 
 RAN_WITH = ("plan_tracker", "goal_tracker", "reconstruct_observation", "steps_per_waypoint",

@@ -8,9 +8,10 @@ Methods ``vpa eval --methods`` accepts (comma-separated; a batch-RL name keeps i
 - ``vpa:first``: the VPA loop on the first candidate plan;
 - ``vpa+final``, ``vpa+final:hand``, ``vpa+final:first``: the same, then the steps left after
   the plan act toward the real goal image (``ActConfig.final_approach``; not in the paper);
-- ``vpa+PLANNER[+final][:hand|:first]``: a VPA method with another planner than the domain's
+- ``vpa+PLANNER[+final][:hand|:first]``: a VPA method with another planner than the paper's
   (``vpa+graph``, ``vpa+graph+final``, ``vpa+astar:hand``; planners in
   :data:`vpa.plan.planner.PLANNERS`; ``graph`` and ``graph-frames`` are ours);
+- ``best``: the best configuration measured, :data:`BEST` (``vpa+graph+final``);
 - ``inverse-only``: the inverse model on the goal image, no plan (the paper's baseline);
 - ``batch-rl:STATE,REWARD,COUNT``: fitted Q-iteration (:mod:`vpa.baselines.batch_rl`), e.g.
   ``batch-rl:positions,real-r,2k``; ``batch-rl`` alone is the six rows of Table I.
@@ -36,13 +37,11 @@ INVERSE_ONLY = "inverse-only"
 BATCH_RL = "batch-rl"
 PLAIN_METHODS = (VPA, VPA_HAND, VPA_FIRST, INVERSE_ONLY)
 
-DEFAULT_PLANNER: dict[str, str] = {
-    "two-block": "interpolate",
-    "block-wall": "interpolate",
-    "rope-static": "astar",
-    "rope-moving": "astar",
-}
-"""The planner of each domain in the paper: interpolation for the blocks, A* for the rope."""
+BEST = "vpa+graph+final"
+"""The best configuration measured: a graph plan (ours), tracked from G's images where the
+tracker was trained on them (``ActConfig.reconstruct_observation`` auto), then the final
+approach; also named ``best``."""
+BEST_ALIAS = "best"
 
 _RL_PART = re.compile(r"^(positions|image|real-r|embedded-r|all|\d+k?)$")
 
@@ -56,7 +55,8 @@ class Method:
         kind: ``vpa``, ``inverse-only`` or ``batch-rl``.
         select: for ``vpa``: ``auto``, ``first`` or ``hand``; '' otherwise.
         final: for ``vpa``: act toward the real goal image once the plan is tracked.
-        planner: for ``vpa``: the planner ('': the domain's, :data:`DEFAULT_PLANNER`).
+        planner: for ``vpa``: the planner ('': the paper's for the domain,
+            :attr:`vpa.domains.DomainProfile.paper_planner`).
     """
 
     name: str
@@ -95,6 +95,8 @@ def parse_method(text: str) -> list[Method]:
     from vpa.plan.planner import PLANNERS
 
     name = text.strip()
+    if name == BEST_ALIAS:
+        name = BEST
     head, sep, select = name.partition(":")
     parts = head.split("+")
     if parts[0] == VPA and len(parts) > 1:  # vpa+PLANNER+final:hand -> vpa:hand
@@ -162,13 +164,21 @@ def outcome_label(method: str, select: str, planner: str, domain: str,
         base = VPA_FIRST
     else:
         base = VPA
-    default = DEFAULT_PLANNER.get(domain, "")
+    default = paper_planner(domain)
     head, sep, tail = base.partition(":")
     if planner and default and planner != default:
         head += f"+{planner}"
     if final:
         head += f"+{FINAL}"
     return f"{head}{sep}{tail}", candidate
+
+
+def paper_planner(domain: str) -> str:
+    """The planner the paper used on ``domain`` ('' for a domain vpa does not know)."""
+    from vpa import domains
+
+    p = domains.find(domain)
+    return p.paper_planner if p is not None else ""
 
 
 def title(label: str) -> str:

@@ -13,6 +13,7 @@ paper's row up by the label of its own row.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 
 @dataclass(frozen=True)
@@ -62,15 +63,36 @@ ROPE_MOVING_PLAUSIBLE = 0.15
 ROPE_MOVING_SUCCESS_OF_PLAUSIBLE = 0.20
 """Rope, dynamic obstacles: share of the plausible plans the inverse model executed."""
 
-TABLES: dict[str, tuple[PaperRow, ...]] = {"two-block": TABLE_I, "block-wall": TABLE_II}
-"""The paper's table of each domain that has one."""
 
-TABLE_NAMES: dict[str, str] = {"two-block": "Table I", "block-wall": "Table II"}
+def table(domain: str) -> tuple[PaperRow, ...]:
+    """The paper's table for ``domain`` (its profile's ``paper_table``; empty: none)."""
+    from vpa import domains
+
+    p = domains.find(domain)
+    return p.paper_table if p is not None else ()
+
+
+def table_name(domain: str) -> str | None:
+    """The name of the paper's table for ``domain`` ("Table I"), or None."""
+    from vpa import domains
+
+    p = domains.find(domain)
+    return (p.paper_table_name or None) if p is not None else None
 
 
 def paper_row(domain: str, label: str) -> PaperRow | None:
     """The paper's row for our method ``label`` in ``domain``, or None."""
-    for row in TABLES.get(domain, ()):
-        if row.label == label:
-            return row
-    return None
+    return next((row for row in table(domain) if row.label == label), None)
+
+
+def __getattr__(name: str) -> Any:
+    # TABLES and TABLE_NAMES, keyed by domain, as read from the domain profiles (which hold
+    # the tables; they import this module for the rows, so these are built on first use).
+    from vpa import domains
+
+    if name == "TABLES":
+        return {n: p.paper_table for n, p in domains.PROFILES.items() if p.paper_table}
+    if name == "TABLE_NAMES":
+        return {n: p.paper_table_name for n, p in domains.PROFILES.items()
+                if p.paper_table_name}
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

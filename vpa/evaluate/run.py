@@ -17,31 +17,33 @@ Resumable: an execution whose episode exists is not run again, so a killed evalu
 up where it stopped and adding a method to a finished run only runs that method. Episode ids
 are ``<task_id>-<method slug>`` (``-k<K>`` for hand-selection candidates).
 
-Settings per domain (:data:`DOMAIN_ACT`) over :class:`vpa.act.ActConfig`'s defaults: the
-paper's planner (interpolation for the blocks, A* for the rope) and a step budget sized to
-the domain's step length; ``act`` overrides them for every domain. Inverse-only and batch RL
-run under the same ``max_steps``.
+The settings of every execution are ``EvalConfig.act`` (:class:`vpa.act.ActConfig`), the
+method's own (planner, selection, final approach), and for what is left unset the domain's
+profile (:mod:`vpa.domains`: a step budget sized to the domain's step length, the rope's
+redraw check). Inverse-only and batch RL run under the same ``max_steps``.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import os
 import sys
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from vpa.act.config import ActConfig
 from vpa.act.task import Task
 from vpa.baselines.batch_rl import method_slug
-from vpa.config import known_fields
-from vpa.errors import SpecError
+from vpa.config import first_difference, torch_device
+from vpa.errors import SpecError, VpaError
+from vpa.evaluate.config import DEFAULT_METHODS as DEFAULT_METHODS  # re-exported
+from vpa.evaluate.config import EvalConfig as EvalConfig  # re-exported
 from vpa.evaluate.executions import read_outcome
-from vpa.evaluate.methods import DEFAULT_PLANNER, INVERSE_ONLY, VPA, Method, parse_methods
+from vpa.evaluate.methods import INVERSE_ONLY, VPA, Method, paper_planner
 from vpa.evaluate.report import EXECUTIONS_DIR, Report, build_report, write_report
 from vpa.evaluate.suites import Suite, load_suite
 from vpa.log.dataset import list_episodes, list_partials
@@ -49,111 +51,10 @@ from vpa.log.dataset import list_episodes, list_partials
 EVAL_JSON = "eval.json"
 ABORTED_DIR = "aborted"
 
-DOMAIN_ACT: dict[str, dict[str, Any]] = {
-    "two-block": {"planner": "interpolate", "waypoints": 16, "steps_per_waypoint": 2,
-                  "max_steps": 60},
-    "block-wall": {"planner": "interpolate", "waypoints": 16, "steps_per_waypoint": 3,
-                   "max_steps": 120},
-    "rope-static": {"planner": "astar", "steps_per_waypoint": 2, "max_steps": 40},
-    "rope-moving": {"planner": "astar", "steps_per_waypoint": 2, "max_steps": 40},
-}
-"""ActConfig fields per domain (block-wall moves 0.05 per axis and step, two-block 0.15 and
-one block at a time, the rope a whole drag: budgets of a few times the straight path)."""
-
 # Fields a rerun may change: they decide which executions exist, not how one runs.
 _RESUMABLE = ("methods", "tasks", "report", "figure", "device", "threads")
 # Runs a rerun may name when the first run did not (a method added later may need them).
 _ADDABLE = ("cigan", "inverse", "classifier", "vae", "dataset")
-
-
-@dataclass(frozen=True)
-class EvalConfig:
-    """One evaluation run.
-
-    Attributes:
-        suite: a suite file or kind (``two-block``, ``block-wall``, ``rope-static``,
-            ``rope-moving``; see :mod:`vpa.evaluate.suites`).
-        methods: method names (:mod:`vpa.evaluate.methods`), e.g. ``("vpa",
-            "inverse-only", "batch-rl:positions,real-r,2k")``.
-        out: the run folder.
-        cigan / inverse / classifier: run directories of the models (``vpa train``);
-            ``vpa`` needs the CIGAN and the inverse model, ``inverse-only`` the inverse model.
-        goal_inverse: a second inverse-model run that acts toward the real goal image
-            (``inverse-only`` and the final approach of ``vpa+final``); ``inverse`` then
-            tracks the plans' waypoints ("" : ``inverse`` does both).
-        vae: the VAE run of the image batch-RL variants.
-        dataset: the labelled dataset batch RL learns from.
-        tasks: the first N tasks of the suite (0: all).
-        hand_candidates: candidate plans executed per task by ``vpa:hand`` (0: every one
-            the planner makes, ``n_plan_samples``; 1 for a model without noise).
-        act: ActConfig fields over the domain's defaults (:data:`DOMAIN_ACT`).
-        rl_preset: the FQI schedule preset (``debug``, ``small``, ``paper``).
-        rl: FQIConfig fields over the preset.
-        seed: seeds planning and the batch-RL fits (the same for every task).
-        device: where the models run.
-        threads: torch CPU threads (0: torch's default).
-        report: write ``report.{json,md}`` at the end.
-        figure: draw ``report.png`` too.
-    """
-
-    suite: str
-    methods: tuple[str, ...]
-    out: str
-    cigan: str = ""
-    inverse: str = ""
-    classifier: str = ""
-    goal_inverse: str = ""
-    vae: str = ""
-    dataset: str = ""
-    tasks: int = 0
-    hand_candidates: int = 0
-    act: dict[str, Any] = field(default_factory=dict)
-    rl_preset: str = "small"
-    rl: dict[str, Any] = field(default_factory=dict)
-    seed: int = 0
-    device: str = "cpu"
-    threads: int = 0
-    report: bool = True
-    figure: bool = True
-
-    def __post_init__(self) -> None:
-        problems = []
-        if self.tasks < 0:
-            problems.append(f"tasks must be >= 0 (0: all), got {self.tasks}")
-        if self.hand_candidates < 0:
-            problems.append(f"hand_candidates must be >= 0, got {self.hand_candidates}")
-        owned = sorted(set(self.act) & {"method", "select", "seed"})
-        if owned:
-            problems.append(f"act {owned}: set by the method and the seed, not per run")
-        if problems:
-            raise SpecError("eval config: " + "; ".join(problems))
-        methods = parse_methods(list(self.methods))
-        needs = {"cigan": any(m.kind == VPA for m in methods),
-                 "inverse": any(m.kind in (VPA, INVERSE_ONLY) for m in methods),
-                 "dataset": any(m.is_batch_rl for m in methods)}
-        missing = [k for k, need in needs.items() if need and not getattr(self, k)]
-        if missing:
-            raise SpecError(f"eval config: methods {[m.name for m in methods]} need "
-                            + ", ".join(f"--{k} RUN" if k != "dataset" else "--dataset DIR"
-                                        for k in missing))
-
-    @property
-    def parsed_methods(self) -> list[Method]:
-        """The methods, parsed and expanded."""
-        return parse_methods(list(self.methods))
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-able dict of every field."""
-        d = dataclasses.asdict(self)
-        d["methods"] = list(self.methods)
-        return d
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> EvalConfig:
-        """Build from :meth:`to_dict` output; unknown keys raise SpecError."""
-        values = known_fields(cls, data, "eval config")
-        values["methods"] = tuple(values.get("methods", ()))
-        return cls(**values)
 
 
 @dataclass(frozen=True)
@@ -180,6 +81,7 @@ class EvalResult:
         ran: executions run this time; skipped: already in the folder.
         seconds: wall time.
         paths: the report files written.
+        configurations: per method (not batch RL), the settings it ran with, in one line.
     """
 
     report: Report
@@ -187,59 +89,92 @@ class EvalResult:
     skipped: int
     seconds: float
     paths: dict[str, Path] = field(default_factory=dict)
+    configurations: dict[str, str] = field(default_factory=dict)
 
 
-def act_config_for(domain: str, cfg: EvalConfig, method: Method, candidate: int,
-                   model_defaults: Mapping[str, Any] | None = None) -> Any:
-    """The :class:`vpa.act.ActConfig` of one execution.
+def act_config_for(domain: str, cfg: EvalConfig, method: Method, candidate: int) -> ActConfig:
+    """The :class:`vpa.act.ActConfig` of one execution, before the models decide
+    ``reconstruct_observation`` (:meth:`ActConfig.for_models`).
 
-    Fields come from, in order: the domain's defaults (:data:`DOMAIN_ACT`), what the models
-    ask for (``model_defaults``: a tracker trained on the CIGAN's image pairs tracks from
-    G's image of the observation), ``cfg.act``, then the method.
+    Fields come from, in order: ``cfg.act``, the method (kind, planner: the method's or the
+    paper's for the domain, selection, final approach), the seed, then the domain's profile
+    for the settings left unset (:meth:`ActConfig.for_domain`).
     """
-    from vpa.act.loop import ActConfig
-
-    values: dict[str, Any] = {"planner": DEFAULT_PLANNER.get(domain, "interpolate")}
-    values.update(DOMAIN_ACT.get(domain, {}))
-    values.update(model_defaults or {})
-    values.update(cfg.act)
-    values["method"] = method.kind
-    values["seed"] = cfg.seed
+    act = cfg.act
+    plan = act.plan.replace(seed=cfg.seed)
     if method.kind == VPA:
-        if method.planner:
-            values["planner"] = method.planner
-        values["select"] = f"index:{candidate}" if method.select == "hand" else method.select
-        if method.final:
-            values["final_approach"] = True
-    return ActConfig.from_dict(values)
+        select = f"index:{candidate}" if method.select == "hand" else method.select
+        plan = plan.replace(planner=method.planner or paper_planner(domain) or plan.planner,
+                            select=select)
+        act = act.replace(final_approach=method.final)
+    return act.replace(method=method.kind, plan=plan).for_domain(domain)
+
+
+def _saved_config(out: Path) -> EvalConfig | None:
+    """The config an earlier run of the folder saved (None: a new folder).
+
+    Raises:
+        SpecError: ``eval.json`` is unreadable or not an evaluation's config.
+    """
+    path = out / EVAL_JSON
+    if not path.is_file():
+        return None
+    try:
+        data = json.loads(path.read_text())
+        if not isinstance(data, dict):
+            raise ValueError("not a table")
+        data.pop("suite_name", None)
+        return EvalConfig.from_dict(_upgrade(data))
+    except (OSError, ValueError, VpaError) as exc:
+        raise SpecError(f"{path} is not an evaluation's config ({exc}); choose another "
+                        "--out") from None
+
+
+def _upgrade(data: dict[str, Any]) -> dict[str, Any]:
+    """An ``eval.json`` of the flat layout (``act``, ``rl`` as free tables) in today's."""
+    act = data.get("act")
+    if isinstance(act, dict) and not isinstance(act.get("plan"), dict):
+        act = dict(act)
+        plan = dict(act.pop("plan_options", {}) or {})
+        for old, new in (("planner", "planner"), ("waypoints", "waypoints"),
+                         ("n_plan_samples", "samples"), ("select", "select"), ("seed", "seed")):
+            if old in act:
+                plan[new] = act.pop(old)
+        data = {**data, "act": {**act, "plan": plan} if plan else act}
+    if data.get("rl") == {}:
+        data = {**data, "rl": None}
+    return data
 
 
 def _check_resume(out: Path, cfg: EvalConfig) -> None:
-    saved_path = out / EVAL_JSON
-    if not saved_path.is_file():
+    saved = _saved_config(out)
+    if saved is None:
         return
-    saved = json.loads(saved_path.read_text())
-    mine = cfg.to_dict()
-    for f in dataclasses.fields(EvalConfig):  # a field added since then has its default
-        if f.default is not dataclasses.MISSING:
-            saved.setdefault(f.name, f.default)
-    differ = sorted(k for k in mine if k not in _RESUMABLE and saved.get(k) != mine[k]
-                    and not (k in _ADDABLE and not saved.get(k)))
-    if differ:
-        raise SpecError(f"{out} holds an evaluation with another config ({', '.join(differ)} "
-                        f"differ: {[(k, saved.get(k), mine[k]) for k in differ]}); resume with "
+    old, mine = saved.to_dict(), cfg.to_dict()
+    skip = {k for k in mine if k in _RESUMABLE or (k in _ADDABLE and not old.get(k))}
+    differ = first_difference({k: v for k, v in old.items() if k not in skip},
+                              {k: v for k, v in mine.items() if k not in skip})
+    if differ is not None:
+        raise SpecError(f"{out} holds an evaluation with another config ({differ}: "
+                        f"{_at(old, differ)!r} there, {_at(mine, differ)!r} now); resume with "
                         "the same settings (methods and --tasks may change) or choose another "
                         "--out")
+
+
+def _at(tree: Any, dotted: str) -> Any:
+    for part in dotted.split("."):
+        tree = tree.get(part) if isinstance(tree, dict) else None
+    return tree
 
 
 def _write_config(out: Path, cfg: EvalConfig, suite: Suite) -> None:
     """Save the config; ``methods`` accumulates over reruns (the folder holds them all)."""
     merged = cfg.to_dict()
-    saved_path = out / EVAL_JSON
-    if saved_path.is_file():
-        saved = json.loads(saved_path.read_text())
-        merged["methods"] = list(dict.fromkeys([*saved.get("methods", []), *cfg.methods]))
+    saved = _saved_config(out)
+    if saved is not None:
+        merged["methods"] = list(dict.fromkeys([*saved.methods, *cfg.methods]))
     merged["suite_name"] = suite.name
+    saved_path = out / EVAL_JSON
     tmp = saved_path.with_name(f".{EVAL_JSON}.tmp")
     tmp.write_text(json.dumps(merged, indent=1, sort_keys=True) + "\n")
     os.replace(tmp, saved_path)
@@ -286,33 +221,34 @@ class _Runner:
         self.domain = domain
         self._models: Any = None
         self._data: dict[str, Any] = {}
-        self.model_defaults: dict[str, Any] = {}
+        self.device = torch_device(cfg.device)
 
     def models(self) -> Any:
         from vpa.act.runs import Models
 
         if self._models is None:
             self._models = Models.load(self.cfg.cigan or None, self.cfg.inverse,
-                                       self.cfg.classifier or None, device=self.cfg.device,
+                                       self.cfg.classifier or None, device=self.device,
                                        goal_inverse=self.cfg.goal_inverse or None)
             self._models.check_domain(self.domain)
-            from vpa.act.runs import tracker_defaults
-
-            self.model_defaults = tracker_defaults(self._models, self.cfg.act)
+            if problem := self._models.tracker_mismatch():
+                print(f"warning: {problem}", file=sys.stderr)
         return self._models
+
+    def act_config(self, domain: str, method: Method, candidate: int) -> ActConfig:
+        """The settings one execution runs with (the models decide the tracker's view)."""
+        return act_config_for(domain, self.cfg, method, candidate).for_models(self.models())
 
     def hand_candidates(self) -> int:
         """Candidates per task of ``vpa:hand``: the plan samples (1 without noise)."""
-        from vpa.act.loop import ActConfig
-
         cigan = self.models().cigan
         if cigan is not None and cigan.config.z_dim == 0:
             return 1
-        samples = int(self.cfg.act.get("n_plan_samples", ActConfig().n_plan_samples))
+        samples = self.cfg.act.plan.samples
         n = self.cfg.hand_candidates or samples
         if n > samples:
             raise SpecError(f"hand_candidates {n} exceeds the plans made per call "
-                            f"(n_plan_samples {samples}); raise --set n_plan_samples={n}")
+                            f"(act.plan.samples {samples}); raise --set act.plan.samples={n}")
         return n
 
     def data(self, method: Method) -> Any:
@@ -322,25 +258,24 @@ class _Runner:
             variant = BatchRLVariant.parse(method.name)
             self._data[method.name] = load_labelled(
                 self.cfg.dataset, variant, vae=self.cfg.vae or None, seed=self.cfg.seed,
-                device=self.cfg.device)
+                device=self.device)
         return self._data[method.name]
 
     def run(self, job: Job) -> Any:
         from vpa.act.loop import run_task
-        from vpa.baselines.batch_rl import FQIConfig, run_batch_rl
+        from vpa.baselines.batch_rl import run_batch_rl
 
         extra = {"evaluation": {"method": job.method.name, "candidate": job.candidate,
                                 "suite": job.task.suite}}
         if job.method.is_batch_rl:
             act = act_config_for(job.task.domain, self.cfg, Method(INVERSE_ONLY, INVERSE_ONLY),
                                  -1)
-            fqi = FQIConfig.preset(self.cfg.rl_preset, **{"seed": self.cfg.seed, **self.cfg.rl})
-            return run_batch_rl(job.task, self.data(job.method), self.executions, config=fqi,
-                                max_steps=act.max_steps, episode_id=job.episode_id,
+            return run_batch_rl(job.task, self.data(job.method), self.executions,
+                                config=self.cfg.fqi, max_steps=act.budget,
+                                episode_id=job.episode_id,
                                 extra=extra)
         models = self.models()
-        act = act_config_for(job.task.domain, self.cfg, job.method, job.candidate,
-                             self.model_defaults)
+        act = self.act_config(job.task.domain, job.method, job.candidate)
         return run_task(job.task, models, act, self.executions,
                         episode_id=job.episode_id, extra=extra)
 
@@ -382,6 +317,8 @@ def evaluate(cfg: EvalConfig, *, progress: bool | None = None) -> EvalResult:
     jobs = jobs_of(suite, methods, hand)
     present = {p.name[:-len(".mcap")] for p in list_episodes(executions)}
     todo = [j for j in jobs if j.episode_id not in present]
+    configurations = {m.name: runner.act_config(suite.domain, m, 0 if m.select == "hand" else -1)
+                      .describe() for m in methods if not m.is_batch_rl}
     wins = 0
     with tqdm(total=len(jobs), initial=len(jobs) - len(todo), unit="run",
               desc=f"eval {suite.name}", file=sys.stderr, disable=None if progress is None
@@ -396,7 +333,8 @@ def evaluate(cfg: EvalConfig, *, progress: bool | None = None) -> EvalResult:
             bar.update(1)
     report = build_report(out)
     paths = write_report(report, out, figure=cfg.figure) if cfg.report else {}
-    return EvalResult(report, len(todo), len(jobs) - len(todo), time.perf_counter() - t0, paths)
+    return EvalResult(report, len(todo), len(jobs) - len(todo), time.perf_counter() - t0, paths,
+                      configurations)
 
 
 def _check_logged(result: Any, job: Job) -> None:

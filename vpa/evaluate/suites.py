@@ -27,15 +27,17 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
 
 from vpa import __version__
 from vpa.act.task import Task, make_task_env
+from vpa.domains import PROFILES, SuiteKind, profile
 from vpa.errors import SimError, SpecError
 
 SUITE_FORMAT = "vpa-suite-1"
@@ -45,44 +47,10 @@ SUITES_DIR = Path(__file__).resolve().parents[2] / "suites"
 _MAX_DRAWS = 200  # draws per task before giving up on the constraints
 
 
-@dataclass(frozen=True)
-class SuiteKind:
-    """How one kind of suite is generated.
-
-    Attributes:
-        domain: the domain of its tasks.
-        seed: the default seed (the committed file's).
-        tasks: default number of tasks.
-        env_params: ``make_env`` parameters (those of the matching recorder spec).
-        min_distance_factor: start and goal at least this many success radii apart.
-        wall_in_the_way: the start-goal segment must cross the wall (block-wall).
-        description: one line for the file.
-    """
-
-    domain: str
-    seed: int
-    tasks: int
-    env_params: dict[str, Any]
-    min_distance_factor: float = 1.0
-    wall_in_the_way: bool = False
-    description: str = ""
-
-
-SUITE_KINDS: dict[str, SuiteKind] = {
-    "two-block": SuiteKind(
-        "two-block", 9001, 50, {"renderer": "numpy"},
-        description="Table I: random start/goal pairs not in the data"),
-    "block-wall": SuiteKind(
-        "block-wall", 9002, 20, {"wall": "fixed"}, wall_in_the_way=True,
-        description="Table II: start/goal pairs with the wall in the way"),
-    "rope-static": SuiteKind(
-        "rope-static", 9003, 20, {"n_links": 20}, min_distance_factor=2.0,
-        description="rope among static obstacles: start/goal pairs"),
-    "rope-moving": SuiteKind(
-        "rope-moving", 9004, 20, {"n_links": 20}, min_distance_factor=2.0,
-        description="rope among moving obstacles: each task an obstacle placement unseen in "
-                    "training"),
-}
+SUITE_KINDS: Mapping[str, SuiteKind] = MappingProxyType(
+    {name: p.suite for name, p in PROFILES.items()})
+"""How each domain's suite is generated (its profile's :attr:`~DomainProfile.suite`); a
+suite kind is named after its domain."""
 
 
 @dataclass(frozen=True)
@@ -250,7 +218,8 @@ def make_suite(kind: str, *, seed: int | None = None, tasks: int | None = None,
     suite_name = name or kind
     check: Check | None = _wall_check if k.wall_in_the_way else None
     out: list[Task] = []
-    with make_env(k.domain, **k.env_params) as env:
+    domain = profile(kind).name
+    with make_env(profile(kind).env, **k.env_params) as env:
         floor = k.min_distance_factor * env.success_threshold_m
         draw = 0
         while len(out) < n:
@@ -268,8 +237,8 @@ def make_suite(kind: str, *, seed: int | None = None, tasks: int | None = None,
             if check is not None and not check(env, start, goal):
                 continue
             out.append(Task(
-                task_id=f"{suite_name}-{len(out):03d}", domain=k.domain,
-                env_params=_scene_params(kind, k.env_params, env.params()),
+                task_id=f"{suite_name}-{len(out):03d}", domain=domain,
+                env_params=_scene_params(k, k.env_params, env.params()),
                 start_state=tuple(float(v) for v in start),
                 goal_state=tuple(float(v) for v in goal), suite=suite_name,
                 reset_seed=reset_seed))
@@ -277,16 +246,17 @@ def make_suite(kind: str, *, seed: int | None = None, tasks: int | None = None,
                                        "success_threshold_m": env.success_threshold_m}
     if k.wall_in_the_way:
         constraints["wall_in_the_way"] = True
-    if kind == "rope-moving":
+    if k.scene_per_task:
         constraints["obstacles_unseen"] = True
-    return Suite(suite_name, kind, k.domain, seed, tuple(out), constraints, k.description)
+    return Suite(suite_name, kind, domain, seed, tuple(out), constraints, k.description)
 
 
-def _scene_params(kind: str, params: dict[str, Any], scene: dict[str, Any]) -> dict[str, Any]:
+def _scene_params(kind: SuiteKind, params: Mapping[str, Any], scene: dict[str, Any]
+                  ) -> dict[str, Any]:
     """The task's env params: the make_env ones, plus the sampled scene where it varies
     (checked by :func:`vpa.act.task.make_task_env` after the reset)."""
     out = dict(params)
-    if kind == "rope-moving":
+    if kind.scene_per_task:
         out["obstacles_xy_m"] = [[round(float(v), 12) for v in xy] for xy in
                                  scene["obstacles_xy_m"]]
     return out

@@ -26,6 +26,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from vpa.act.config import ActConfig
 from vpa.errors import RunMismatchError, SpecError
 
 DEMO_RUNS = Path("runs") / "demo-block-wall"
@@ -154,7 +155,8 @@ def run_demo(cfg: DemoConfig) -> dict[str, Any]:
     eval_cfg = EvalConfig(suite="block-wall", methods=methods, out=str(runs / "eval"),
                           cigan=str(cigan), inverse=str(tracker), goal_inverse=str(inverse),
                           classifier=str(classifier), tasks=cfg.tasks, seed=cfg.seed,
-                          threads=cfg.threads, act={"reconstruct_observation": True})
+                          threads=cfg.threads,
+                          act=ActConfig.from_dict({"reconstruct_observation": True}))
     try:
         result = evaluate(eval_cfg)
     except SpecError as exc:

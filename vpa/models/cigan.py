@@ -25,17 +25,16 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from vpa.config import Config, bounded
 from vpa.errors import ModelError
 from vpa.models.common import (
     CONTEXT,
     NEXT_OBS,
     OBS,
     Batch,
-    ConfigBase,
     Losses,
     Rng,
     check_images,
-    check_positive,
     check_vectors,
     down_stack,
     frozen,
@@ -162,111 +161,98 @@ def composite(raw: Tensor, context: Tensor) -> Tensor:
 
 # --- config --------------------------------------------------------------------------------
 @dataclasses.dataclass(frozen=True)
-class CIGANConfig(ConfigBase):
-    """Sizes, switches and loss weights of a (C3)IGAN. Defaults: the appendix rope model."""
+class CIGANConfig(Config):
+    """Sizes, switches and loss weights of a (C3)IGAN. Defaults: the appendix rope model.
 
-    channels: int = 1
-    """C: image channels (3 block domains, 1 rope)."""
-    s_dim: int = 10
-    """S: latent state size (10 in the paper's rope model)."""
-    z_dim: int = 0
-    """Z: noise size; 0 drops z, as the paper does for the rope."""
-    width: int = 128
-    """W: D and Q use (W, 2W, 4W, 8W) filters, G (8W, 4W, 2W, W); 64 blocks, 128 rope."""
-    posterior_hidden: int = 128
-    """Width of Q's last hidden layer (as in the CIGAN code)."""
-    transition_hidden: tuple[int, ...] = (64, 64)
-    """Hidden widths of the transition MLP giving delta(s) and sigma(s)."""
-    max_delta: float = 0.5
-    """Bound on |delta| per dimension (tanh-scaled), a safety net beside the magnitude loss."""
-    min_std: float = 1e-3
-    """Lower bound on sigma(s) per dimension (keeps log P(s'|s) finite)."""
+    Attributes:
+        channels: C: image channels (3 block domains, 1 rope).
+        s_dim: S: latent state size (10 in the paper's rope model).
+        z_dim: Z: noise size; 0 drops z, as the paper does for the rope.
+        width: W: D and Q use (W, 2W, 4W, 8W) filters, G (8W, 4W, 2W, W); 64 blocks, 128
+            rope.
+        posterior_hidden: Width of Q's last hidden layer (as in the CIGAN code).
+        transition_hidden: Hidden widths of the transition MLP giving delta(s) and sigma(s).
+        max_delta: Bound on |delta| per dimension (tanh-scaled), a safety net beside the
+            magnitude loss.
+        min_std: Lower bound on sigma(s) per dimension (keeps log P(s'|s) finite).
+        max_std: Upper bound on sigma(s) per dimension.
+        context: C3IGAN: condition G on the context image and composite its output onto the
+            context.
+        context_width: Base width of the context encoder's conv stack (unused unless
+            ``context``).
+        context_dim: E: context embedding size fed to G (unused unless ``context``).
+        d_batchnorm: BatchNorm in D after every convolution (appendix table).
+        spectral_norm: Spectral normalisation on every convolution of D (appendix).
+        instance_noise: Add Gaussian noise to every image D sees (appendix).
+        instance_noise_start: Instance noise std at epoch 0 (in [-1, 1] pixel units).
+        instance_noise_anneal_epochs: Epochs over which the instance noise std falls
+            linearly to 0.
+        label_smoothing: One-sided label smoothing: real pairs get target ``real_label`` in
+            D's loss.
+        real_label: Target of real pairs when ``label_smoothing`` is on.
+        info_weight_start: lambda at epoch 0 (appendix: 0.01).
+        info_weight_step: lambda increment (appendix: +0.01 ...).
+        info_weight_every: ... every this many epochs (appendix: 5).
+        info_weight_max: Cap on lambda (appendix: 0.1 on the blocks; higher hurt image
+            quality).
+        transition_weight: Weight of the loss on |delta| and sigma (CIGAN code: transw =
+            0.1).
+        recon_weight: Weight of a reconstruction term on real pairs, |G(z, Q(o), Q(o')) -
+            (o, o')|_1 (0 = the paper's CIGAN). Not in the paper: it makes G cover the
+            recorded frames, so that encoding a real start or goal lands on an image of the
+            object rather than an empty table.
+        interp_fraction: Share of each generated batch whose s lies between the encodings
+            Q(o) of two real frames, at a uniform random point, instead of coming from the
+            prior (0 = the paper). Not in the paper: D then judges the states a linear plan
+            between real frames passes through, so G learns to draw the object there rather
+            than fade it out.
+        recon_balance: Average the reconstruction L1 over foreground and background pixels
+            separately and weigh the two halves equally (``foreground_l1``). Foreground:
+            pixels that differ from the static scene (the per-pixel median of the batch) by
+            over 0.2 summed over channels. A block covers ~0.5% of the image, so a plain
+            pixel mean hardly asks for it. The model keeps a running scene image
+            (``CIGAN.scene``) so that encoding can weigh pixels alike.
+        recon_fg_share: With ``recon_balance``: the weight of the foreground mean in the
+            reconstruction L1 (the background mean gets the rest). 0.5 weighs the halves
+            equally; a thin object (the rope, ~3% of the frame) then counts ~35x per pixel,
+            and under L1 G paints every pixel where it is over ~3% likely (the rope drawn 3x
+            its area). Lower asks less.
+    """
+
+    channels: int = bounded(1, ge=1)
+    s_dim: int = bounded(10, ge=1)
+    z_dim: int = bounded(0, ge=0)
+    width: int = bounded(128, ge=1)
+    posterior_hidden: int = bounded(128, ge=1)
+    transition_hidden: tuple[int, ...] = bounded((64, 64), ge=1)
+    max_delta: float = bounded(0.5, gt=0.0)
+    min_std: float = bounded(1e-3, gt=0.0)
     max_std: float = 0.5
-    """Upper bound on sigma(s) per dimension."""
     context: bool = False
-    """C3IGAN: condition G on the context image and composite its output onto the context."""
-    context_width: int = 32
-    """Base width of the context encoder's conv stack (unused unless ``context``)."""
-    context_dim: int = 32
-    """E: context embedding size fed to G (unused unless ``context``)."""
+    context_width: int = bounded(32, ge=1)
+    context_dim: int = bounded(32, ge=1)
     d_batchnorm: bool = True
-    """BatchNorm in D after every convolution (appendix table)."""
     spectral_norm: bool = True
-    """Spectral normalisation on every convolution of D (appendix)."""
     instance_noise: bool = True
-    """Add Gaussian noise to every image D sees (appendix)."""
-    instance_noise_start: float = 0.1
-    """Instance noise std at epoch 0 (in [-1, 1] pixel units)."""
-    instance_noise_anneal_epochs: int = 50
-    """Epochs over which the instance noise std falls linearly to 0."""
+    instance_noise_start: float = bounded(0.1, ge=0.0)
+    instance_noise_anneal_epochs: int = bounded(50, ge=1)
     label_smoothing: bool = True
-    """One-sided label smoothing: real pairs get target ``real_label`` in D's loss."""
-    real_label: float = 0.9
-    """Target of real pairs when ``label_smoothing`` is on."""
-    info_weight_start: float = 0.01
-    """lambda at epoch 0 (appendix: 0.01)."""
-    info_weight_step: float = 0.01
-    """lambda increment (appendix: +0.01 ...)."""
-    info_weight_every: int = 5
-    """... every this many epochs (appendix: 5)."""
-    info_weight_max: float = 0.1
-    """Cap on lambda (appendix: 0.1 on the blocks; higher hurt image quality)."""
-    transition_weight: float = 0.1
-    """Weight of the loss on |delta| and sigma (CIGAN code: transw = 0.1)."""
-    recon_weight: float = 0.0
-    """Weight of a reconstruction term on real pairs, |G(z, Q(o), Q(o')) - (o, o')|_1 (0 = the
-    paper's CIGAN). Not in the paper: it makes G cover the recorded frames, so that encoding
-    a real start or goal lands on an image of the object rather than an empty table."""
-    interp_fraction: float = 0.0
-    """Share of each generated batch whose s lies between the encodings Q(o) of two real
-    frames, at a uniform random point, instead of coming from the prior (0 = the paper).
-    Not in the paper: D then judges the states a linear plan between real frames passes
-    through, so G learns to draw the object there rather than fade it out."""
+    real_label: float = bounded(0.9, gt=0.5, le=1.0)
+    info_weight_start: float = bounded(0.01, ge=0.0)
+    info_weight_step: float = bounded(0.01, ge=0.0)
+    info_weight_every: int = bounded(5, ge=1)
+    info_weight_max: float = bounded(0.1, ge=0.0)
+    transition_weight: float = bounded(0.1, ge=0.0)
+    recon_weight: float = bounded(0.0, ge=0.0)
+    interp_fraction: float = bounded(0.0, ge=0.0, le=1.0)
     recon_balance: bool = True
-    """Average the reconstruction L1 over foreground and background pixels separately and
-    weigh the two halves equally (``foreground_l1``). Foreground: pixels that differ from the
-    static scene (the per-pixel median of the batch) by over 0.2 summed over channels. A
-    block covers ~0.5% of the image, so a plain pixel mean hardly asks for it. The model
-    keeps a running scene image (``CIGAN.scene``) so that encoding can weigh pixels alike."""
-    recon_fg_share: float = 0.5
-    """With ``recon_balance``: the weight of the foreground mean in the reconstruction L1 (the
-    background mean gets the rest). 0.5 weighs the halves equally; a thin object (the rope,
-    ~3% of the frame) then counts ~35x per pixel, and under L1 G paints every pixel where
-    it is over ~3% likely (the rope drawn 3x its area, session 6). Lower asks less."""
+    recon_fg_share: float = bounded(0.5, gt=0.0, lt=1.0)
 
     def problems(self) -> list[str]:
-        """Every invalid field value."""
-        sizes: tuple[str, ...] = (
-            "channels",
-            "s_dim",
-            "width",
-            "posterior_hidden",
-            "transition_hidden",
-        )
-        sizes += (
-            "context_width",
-            "context_dim",
-            "info_weight_every",
-            "instance_noise_anneal_epochs",
-        )
-        found = check_positive(self, sizes)
-        if self.z_dim < 0:
-            found.append(f"z_dim must be >= 0, got {self.z_dim}")
-        if not 0 < self.min_std < self.max_std or self.max_delta <= 0:
-            found.append("need 0 < min_std < max_std and max_delta > 0, got "
-                         f"{self.min_std}, {self.max_std}, {self.max_delta}")  # fmt: skip
-        if not 0.5 < self.real_label <= 1.0:
-            found.append(f"real_label must be in (0.5, 1], got {self.real_label}")
-        weights = (self.info_weight_start, self.info_weight_step, self.info_weight_max)
-        if not 0.0 <= self.interp_fraction <= 1.0:
-            found.append(f"interp_fraction must be in [0, 1], got {self.interp_fraction}")
-        if not 0.0 < self.recon_fg_share < 1.0:
-            found.append(f"recon_fg_share must be in (0, 1), got {self.recon_fg_share}")
-        nonneg = (*weights, self.instance_noise_start, self.transition_weight, self.recon_weight)
-        if not all(w >= 0 for w in nonneg):  # also refuses NaN
-            found.append("info weights, instance_noise_start, transition_weight and "
-                         "recon_weight must be >= 0")
-        return found
+        """Cross-field problems (the bounds of each field are checked by the base)."""
+        if not self.min_std < self.max_std:
+            return [f"min_std {self.min_std} must be below max_std {self.max_std}"]
+        return []
 
 
 PRESETS: dict[str, CIGANConfig] = {
@@ -278,12 +264,12 @@ PRESETS: dict[str, CIGANConfig] = {
     # and generated pairs in separate batches, and with BatchNorm after every convolution
     # this small G learned to hide s in a global tint that the batch statistics normalise
     # away, drew no block, and D won (p_fake 0.02); without it the same 2.4k steps drew the
-    # block in ~80% of samples with p_fake ~0.28 (tools-free probe, session 2 note). The
+    # block in ~80% of samples with p_fake ~0.28 (a probe without tools). The
     # schedule is compressed to the CPU's few thousand steps: instance noise gone after 4
     # epochs, the information weight raised every epoch. Also unlike the paper, G and Q
     # learn to reproduce real pairs (recon_weight 10, balanced over object and scene
     # pixels): without it encoding a real start or goal frame reached a one-block image for
-    # 6% of frames, with it for 100% (block-wall, 5.4k steps; session 3 note).
+    # 6% of frames, with it for 100% (block-wall, 5.4k steps).
     "small": CIGANConfig(channels=3, s_dim=10, z_dim=2, width=16, posterior_hidden=32,
                          transition_hidden=(32, 32), context_width=8, context_dim=16,
                          d_batchnorm=False, instance_noise_anneal_epochs=4,

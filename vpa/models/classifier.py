@@ -25,6 +25,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from vpa.config import Config, bounded
 from vpa.errors import ModelError
 from vpa.models.common import (
     GEN_NEXT_OBS,
@@ -33,7 +34,6 @@ from vpa.models.common import (
     NEXT_OBS,
     OBS,
     Batch,
-    ConfigBase,
     Losses,
     Rng,
     check_images,
@@ -147,36 +147,25 @@ def make_training_pairs(
 
 # --- config --------------------------------------------------------------------------------
 @dataclasses.dataclass(frozen=True)
-class ClassifierConfig(ConfigBase):
-    """Sizes and positive-perturbation settings of the transition classifier."""
+class ClassifierConfig(Config):
+    """Sizes and positive-perturbation settings of the transition classifier.
 
-    channels: int = 3
-    """C: image channels (3 block domains, 1 rope)."""
-    width: int = 64
-    """W: conv filters (W, 2W, 4W, 8W) on the pair, as the CIGAN discriminator."""
+    Attributes:
+        channels: C: image channels (3 block domains, 1 rope).
+        width: W: conv filters (W, 2W, 4W, 8W) on the pair, as the CIGAN discriminator.
+        batchnorm: BatchNorm after every convolution.
+        dropout: Dropout after every conv layer (0 disables).
+        max_shift_px: Largest pixel shift applied to positive pairs (0 disables).
+        noise_std: Std of Gaussian noise added to positive images, [-1, 1] units (0
+            disables).
+    """
+
+    channels: int = bounded(3, ge=1)
+    width: int = bounded(64, ge=1)
     batchnorm: bool = True
-    """BatchNorm after every convolution."""
-    dropout: float = 0.0
-    """Dropout after every conv layer (0 disables)."""
-    max_shift_px: int = 2
-    """Largest pixel shift applied to positive pairs (0 disables)."""
-    noise_std: float = 0.05
-    """Std of Gaussian noise added to positive images, [-1, 1] units (0 disables)."""
-
-    def problems(self) -> list[str]:
-        """Every invalid field value."""
-        found = [
-            f"{k} must be >= 1, got {getattr(self, k)}"
-            for k in ("channels", "width")
-            if getattr(self, k) < 1
-        ]
-        if not 0.0 <= self.dropout < 1.0:
-            found.append(f"dropout must be in [0, 1), got {self.dropout}")
-        if not 0 <= self.max_shift_px < IMAGE_SIZE // 2:
-            found.append(f"max_shift_px must be in [0, 32), got {self.max_shift_px}")
-        if self.noise_std < 0:
-            found.append(f"noise_std must be >= 0, got {self.noise_std}")
-        return found
+    dropout: float = bounded(0.0, ge=0.0, lt=1.0)
+    max_shift_px: int = bounded(2, ge=0, lt=IMAGE_SIZE // 2)
+    noise_std: float = bounded(0.05, ge=0.0)
 
 
 PRESETS: dict[str, ClassifierConfig] = {

@@ -1,4 +1,4 @@
-"""What every model file shares: batch keys, config plumbing, input checks, the DCGAN blocks.
+"""What every model file shares: batch keys, config checks, input checks, the DCGAN blocks.
 
 Shape legend: B batch, C image channels, W base width, H hidden width. Images are float
 tensors in [-1, 1], (B, C, 64, 64).
@@ -7,9 +7,8 @@ tensors in [-1, 1], (B, C, 64, 64).
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 from collections.abc import Iterator, Mapping, Sequence
-from typing import Any, ClassVar, Final, Self
+from typing import Final
 
 import torch
 from torch import Tensor, nn
@@ -39,124 +38,14 @@ Losses = dict[str, Tensor]  # what it returns: "loss" (to minimise) and logged s
 IMAGE_SIZE: Final = 64
 
 
-# --- config plumbing ---------------------------------------------------------------------------
-class ConfigBase:
-    """Mixin for the frozen config dataclasses: dict round trip, presets, validation.
-
-    Subclasses are frozen dataclasses, set ``PRESET_TABLE`` (name -> config) after the class
-    body, and implement ``problems()``.
-    """
-
-    PRESET_TABLE: ClassVar[Mapping[str, Any]] = {}
-
-    def __post_init__(self) -> None:
-        found = self.type_problems() or self.problems()
-        if found:
-            raise ModelError(f"{type(self).__name__}: " + "; ".join(found))
-
-    def type_problems(self) -> list[str]:
-        """Fields whose value is not of the default's type (ints pass for floats)."""
-        found = []
-        for f in dataclasses.fields(self):  # type: ignore[arg-type]
-            value, default = getattr(self, f.name), f.default
-            ok = _same_kind(value, default)
-            if ok and isinstance(default, tuple) and default:
-                ok = all(_same_kind(v, default[0]) for v in value)
-            if not ok:
-                found.append(f"{f.name} must be like {default!r}, got {value!r}")
-        return found
-
-    def problems(self) -> list[str]:
-        """Every problem with the field values, so that all are reported at once."""
-        return []
-
-    def to_dict(self) -> dict[str, Any]:
-        """The config as a JSON-able dict (tuples become lists under ``json.dumps``)."""
-        return dataclasses.asdict(self)  # type: ignore[call-overload]
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> Self:
-        """Rebuild a config from ``to_dict()`` output (or its JSON round trip).
-
-        Args:
-            data: field name -> value; missing fields take their defaults.
-
-        Returns:
-            The config.
-
-        Raises:
-            ModelError: a key is not a field, or a value is invalid.
-        """
-        check_keys(cls, data)
-        return cls(**{k: _tuples(v) for k, v in data.items()})
-
-    @classmethod
-    def preset(cls, name: str, **overrides: Any) -> Self:
-        """A named preset with some fields replaced.
-
-        Args:
-            name: one of ``PRESET_TABLE``.
-            **overrides: field name -> value.
-
-        Returns:
-            The config.
-
-        Raises:
-            ModelError: unknown preset or field, or an invalid value.
-        """
-        if name not in cls.PRESET_TABLE:
-            raise ModelError(
-                f"{cls.__name__}: unknown preset {name!r}; presets are {sorted(cls.PRESET_TABLE)!r}"
-            )
-        check_keys(cls, overrides)
-        base = cls.PRESET_TABLE[name]
-        return dataclasses.replace(base, **{k: _tuples(v) for k, v in overrides.items()})
-
-
-def _same_kind(value: Any, default: Any) -> bool:
-    if isinstance(default, bool) or isinstance(value, bool):
-        return isinstance(value, bool) and isinstance(default, bool)
-    if isinstance(default, float):
-        return isinstance(value, int | float)
-    return isinstance(value, type(default))
-
-
-def check_keys(cls: type, data: Mapping[str, Any]) -> None:
-    """Raise ModelError naming every key of ``data`` that is not a field of ``cls``."""
-    allowed = [f.name for f in dataclasses.fields(cls)]
-    unknown = sorted(set(data) - set(allowed))
-    if unknown:
-        raise ModelError(
-            f"{cls.__name__}: unknown config key(s) {unknown!r}; allowed keys are {allowed!r}"
-        )
-
-
-def _tuples(value: Any) -> Any:
-    # JSON turns tuples into lists; frozen configs keep tuples so they stay hashable.
-    return tuple(_tuples(v) for v in value) if isinstance(value, list) else value
-
-
-def check_positive(config: object, names: Sequence[str]) -> list[str]:
-    """Problems with size fields (ints, or tuples of ints) of ``config`` that are below 1."""
-    found = []
-    for name in names:
-        value = getattr(config, name)
-        for v in value if isinstance(value, tuple) else (value,):
-            if v < 1:
-                found.append(f"{name} must be >= 1 (every entry), got {value}")
-                break
-    return found
-
-
-def check_range(low: Sequence[float], high: Sequence[float], dim: int, what: str) -> list[str]:
+# --- config checks -----------------------------------------------------------------------------
+def check_range(low: Sequence[float], high: Sequence[float], dim: int) -> list[str]:
     """Problems with an action range of ``dim`` entries (empty list when it is valid)."""
     found = []
     if len(low) != dim or len(high) != dim:
-        found.append(
-            f"{what}: action_low/action_high need {dim} entries, got {len(low)} and {len(high)}"
-        )
+        found.append(f"action_low/action_high need {dim} entries, got {len(low)} and {len(high)}")
     elif any(h <= lo for lo, h in zip(low, high, strict=True)):
-        found.append(f"{what}: action_high {list(high)} must exceed action_low {list(low)}")
+        found.append(f"action_high {list(high)} must exceed action_low {list(low)}")
     return found
 
 

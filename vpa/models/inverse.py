@@ -26,13 +26,13 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from vpa.config import Config, bounded
 from vpa.models.common import (
     ACTION,
     ACTION_CHOICE,
     NEXT_OBS,
     OBS,
     Batch,
-    ConfigBase,
     Losses,
     check_images,
     check_range,
@@ -70,29 +70,35 @@ class InverseOutput(NamedTuple):
 
 # --- config --------------------------------------------------------------------------------
 @dataclasses.dataclass(frozen=True)
-class InverseConfig(ConfigBase):
-    """Sizes, action layout and range of an inverse model. Defaults: appendix table IV (rope)."""
+class InverseConfig(Config):
+    """Sizes, action layout and range of an inverse model. Defaults: appendix table IV (rope).
 
-    channels: int = 1
-    """C: image channels (3 block domains, 1 rope)."""
-    width: int = 64
-    """W: conv filters (W, 2W, 4W, 8W); 64 in the paper."""
-    feature_dim: int = 40
-    """F: sigmoid features feeding the heads (40 in the paper)."""
-    dropout: float = 0.5
-    """Dropout after every conv layer (0.5 in the paper)."""
-    head_dims: tuple[int, ...] = (2, 2)
-    """Continuous action parts, one head each: rope (2, 2) grasp xy, drop xy; blocks (2,)."""
+    Attributes:
+        channels: C: image channels (3 block domains, 1 rope).
+        width: W: conv filters (W, 2W, 4W, 8W); 64 in the paper.
+        feature_dim: F: sigmoid features feeding the heads (40 in the paper).
+        dropout: Dropout after every conv layer (0.5 in the paper).
+        head_dims: Continuous action parts, one head each: rope (2, 2) grasp xy, drop xy;
+            blocks (2,).
+        autoregressive: Head k also reads the outputs of heads < k (Nair et al.; the table's
+            42-wide layer).
+        n_choices: K: discrete choices predicted by a logit head (two-block: 2, which
+            block); 0 = none.
+        action_low: Lower bound of each continuous action entry, env units (A entries).
+        action_high: Upper bound of each continuous action entry, env units (A entries).
+        choice_weight: Weight of the cross-entropy on the discrete choice beside the MSE.
+    """
+
+    channels: int = bounded(1, ge=1)
+    width: int = bounded(64, ge=1)
+    feature_dim: int = bounded(40, ge=1)
+    dropout: float = bounded(0.5, ge=0.0, lt=1.0)
+    head_dims: tuple[int, ...] = bounded((2, 2), ge=1)
     autoregressive: bool = True
-    """Head k also reads the outputs of heads < k (Nair et al.; the table's 42-wide layer)."""
-    n_choices: int = 0
-    """K: discrete choices predicted by a logit head (two-block: 2, which block); 0 = none."""
+    n_choices: int = bounded(0, ge=0)
     action_low: tuple[float, ...] = (-1.0, -1.0, -1.0, -1.0)
-    """Lower bound of each continuous action entry, env units (A entries)."""
     action_high: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
-    """Upper bound of each continuous action entry, env units (A entries)."""
     choice_weight: float = 1.0
-    """Weight of the cross-entropy on the discrete choice beside the MSE."""
 
     @property
     def action_dim(self) -> int:
@@ -100,20 +106,13 @@ class InverseConfig(ConfigBase):
         return sum(self.head_dims)
 
     def problems(self) -> list[str]:
-        """Every invalid field value."""
+        """Cross-field problems (each field's bounds are checked by the base)."""
         found = []
-        for key in ("channels", "width", "feature_dim"):
-            if getattr(self, key) < 1:
-                found.append(f"{key} must be >= 1, got {getattr(self, key)}")
-        if not self.head_dims or min(self.head_dims) < 1:
-            found.append(f"head_dims must be non-empty positive sizes, got {self.head_dims}")
-        if self.n_choices < 0 or self.n_choices == 1:
-            found.append(f"n_choices must be 0 (none) or >= 2, got {self.n_choices}")
-        if not 0.0 <= self.dropout < 1.0:
-            found.append(f"dropout must be in [0, 1), got {self.dropout}")
-        return found + check_range(
-            self.action_low, self.action_high, self.action_dim, "InverseConfig"
-        )
+        if not self.head_dims:
+            found.append("head_dims must list at least one action part, got ()")
+        if self.n_choices == 1:
+            found.append("n_choices must be 0 (none) or >= 2, got 1")
+        return found + check_range(self.action_low, self.action_high, self.action_dim)
 
 
 PRESETS: dict[str, InverseConfig] = {

@@ -24,6 +24,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from vpa.config import Config, bounded
 from vpa.errors import ModelError
 from vpa.models.common import (
     ACTION,
@@ -35,7 +36,6 @@ from vpa.models.common import (
     STATE,
     TARGET,
     Batch,
-    ConfigBase,
     Losses,
     Rng,
     check_range,
@@ -59,39 +59,37 @@ class MaxQ(NamedTuple):
 
 # --- config --------------------------------------------------------------------------------
 @dataclasses.dataclass(frozen=True)
-class QNetConfig(ConfigBase):
-    """Sizes, action range and backup settings of the Q network (not sized in the paper)."""
+class QNetConfig(Config):
+    """Sizes, action range and backup settings of the Q network (not sized in the paper).
 
-    state_dim: int = 4
-    """S: state size (two-block positions: 4; or the VAE latent size)."""
-    goal_dim: int = 4
-    """Gd: goal size (same space as the state)."""
-    action_dim: int = 2
-    """A: continuous action size (a block displacement: 2)."""
-    n_choices: int = 0
-    """K: discrete action choices (two-block: 2, which block), one-hot into Q; 0 = none."""
-    hidden: tuple[int, ...] = (256, 256)
-    """Hidden widths of the MLP."""
+    Attributes:
+        state_dim: S: state size (two-block positions: 4; or the VAE latent size).
+        goal_dim: Gd: goal size (same space as the state).
+        action_dim: A: continuous action size (a block displacement: 2).
+        n_choices: K: discrete action choices (two-block: 2, which block), one-hot into Q; 0
+            = none.
+        hidden: Hidden widths of the MLP.
+        action_low: Lower bound of each continuous action entry, env units.
+        action_high: Upper bound of each continuous action entry, env units.
+        discount: gamma of the Bellman backup.
+        n_action_samples: Actions sampled uniformly per state to approximate the max in the
+            backup.
+    """
+
+    state_dim: int = bounded(4, ge=1)
+    goal_dim: int = bounded(4, ge=1)
+    action_dim: int = bounded(2, ge=1)
+    n_choices: int = bounded(0, ge=0)
+    hidden: tuple[int, ...] = bounded((256, 256), ge=1)
     action_low: tuple[float, ...] = (-1.0, -1.0)
-    """Lower bound of each continuous action entry, env units."""
     action_high: tuple[float, ...] = (1.0, 1.0)
-    """Upper bound of each continuous action entry, env units."""
-    discount: float = 0.9
-    """gamma of the Bellman backup."""
-    n_action_samples: int = 100
-    """Actions sampled uniformly per state to approximate the max in the backup."""
+    discount: float = bounded(0.9, ge=0.0, lt=1.0)
+    n_action_samples: int = bounded(100, ge=1)
 
     def problems(self) -> list[str]:
-        """Every invalid field value."""
-        names = ("state_dim", "goal_dim", "action_dim", "n_action_samples")
-        sizes = {k: getattr(self, k) for k in names}
-        sizes.update({f"hidden[{i}]": h for i, h in enumerate(self.hidden)})
-        found = [f"{k} must be >= 1, got {v}" for k, v in sizes.items() if v < 1]
-        if self.n_choices < 0 or self.n_choices == 1:
-            found.append(f"n_choices must be 0 (none) or >= 2, got {self.n_choices}")
-        if not 0.0 <= self.discount < 1.0:
-            found.append(f"discount must be in [0, 1), got {self.discount}")
-        return found + check_range(self.action_low, self.action_high, self.action_dim, "QNetConfig")
+        """Cross-field problems (each field's bounds are checked by the base)."""
+        found = ["n_choices must be 0 (none) or >= 2, got 1"] if self.n_choices == 1 else []
+        return found + check_range(self.action_low, self.action_high, self.action_dim)
 
 
 PRESETS: dict[str, QNetConfig] = {

@@ -14,9 +14,9 @@ from typing import Any, Literal, overload
 
 from torch import Tensor, nn
 
+from vpa.config import Config
 from vpa.errors import ModelError
 from vpa.models import cigan, classifier, inverse, qnet, vae
-from vpa.models.common import ConfigBase
 
 LossFn = Callable[..., dict[str, Tensor]]
 
@@ -25,7 +25,7 @@ LossFn = Callable[..., dict[str, Tensor]]
 class ModelEntry:
     """What the trainer needs to know about one model."""
 
-    config: type[ConfigBase]
+    config: type[Config]
     """Its frozen config dataclass (``preset``, ``from_dict``, ``to_dict``)."""
     model: Callable[[Any], nn.Module]
     """Builds the model from a config."""
@@ -56,11 +56,12 @@ def entry(name: str) -> ModelEntry:
     return REGISTRY[name]
 
 
-def make_config(name: str, preset: str, **overrides: Any) -> ConfigBase:
+def make_config(name: str, preset: str, **overrides: Any) -> Config:
     """The config of model ``name`` at ``preset`` with ``overrides`` applied.
 
     Raises:
-        ModelError: unknown name, preset or override key, or an invalid value.
+        ModelError: unknown name.
+        SpecError: unknown preset or override key, or an invalid value.
     """
     return entry(name).config.preset(preset, **overrides)
 

@@ -21,10 +21,10 @@ from typing import NamedTuple
 
 from torch import Tensor, nn
 
+from vpa.config import Config, bounded
 from vpa.models.common import (
     OBS,
     Batch,
-    ConfigBase,
     Losses,
     Rng,
     check_images,
@@ -51,28 +51,20 @@ class VAEOutput(NamedTuple):
 
 # --- config --------------------------------------------------------------------------------
 @dataclasses.dataclass(frozen=True)
-class VAEConfig(ConfigBase):
-    """Sizes and KL weight of the VAE (the paper gives no sizes; ``paper`` is DCGAN-sized)."""
+class VAEConfig(Config):
+    """Sizes and KL weight of the VAE (the paper gives no sizes; ``paper`` is DCGAN-sized).
 
-    channels: int = 3
-    """C: image channels (3 block domains, 1 rope)."""
-    width: int = 64
-    """W: encoder filters (W, 2W, 4W, 8W), decoder the reverse."""
-    latent_dim: int = 32
-    """L: embedding size."""
-    beta: float = 1.0
-    """Weight of the KL term (1: the ELBO)."""
+    Attributes:
+        channels: C: image channels (3 block domains, 1 rope).
+        width: W: encoder filters (W, 2W, 4W, 8W), decoder the reverse.
+        latent_dim: L: embedding size.
+        beta: Weight of the KL term (1: the ELBO).
+    """
 
-    def problems(self) -> list[str]:
-        """Every invalid field value."""
-        found = [
-            f"{k} must be >= 1, got {getattr(self, k)}"
-            for k in ("channels", "width", "latent_dim")
-            if getattr(self, k) < 1
-        ]
-        if self.beta < 0:
-            found.append(f"beta must be >= 0, got {self.beta}")
-        return found
+    channels: int = bounded(3, ge=1)
+    width: int = bounded(64, ge=1)
+    latent_dim: int = bounded(32, ge=1)
+    beta: float = bounded(1.0, ge=0.0)
 
 
 PRESETS: dict[str, VAEConfig] = {

@@ -44,52 +44,9 @@ from torch import Tensor
 from vpa.errors import PlanError
 from vpa.models.cigan import CIGAN
 from vpa.models.classifier import TransitionClassifier
+from vpa.plan.config import AStarConfig
+from vpa.plan.config import Prune as Prune  # re-exported
 from vpa.plan.decode import generate_pairs
-
-PRUNE_MODES = ("lazy", "eager")
-
-
-@dataclass(frozen=True)
-class AStarConfig:
-    """Settings of the latent A* search.
-
-    Attributes:
-        relaxation: λ in f = g + λ·h (paper: 1.4).
-        neighbours: successors sampled from P(s'|s) per expansion (paper: 50).
-        goal_radius: a successor this close to the goal (Euclidean, latent units) reaches it
-            (paper: 1.5).
-        prune_threshold: transitions whose generated pair the classifier scores below this are
-            pruned (no pruning without a classifier).
-        prune: ``lazy`` (check a transition when its node is popped) or ``eager`` (check all
-            successors of an expansion in one batch); the same path either way.
-        truncate: Gaussian samples are truncated at this many standard deviations.
-        max_nodes: expansion budget.
-        max_seconds: wall-time budget.
-    """
-
-    relaxation: float = 1.4
-    neighbours: int = 50
-    goal_radius: float = 1.5
-    prune_threshold: float = 0.5
-    prune: str = "lazy"
-    truncate: float = 3.0
-    max_nodes: int = 500
-    max_seconds: float = 5.0
-
-    def problems(self) -> list[str]:
-        """Every invalid field value."""
-        out = []
-        if self.relaxation < 0 or self.goal_radius <= 0 or self.truncate <= 0:
-            out.append("astar relaxation must be >= 0, goal_radius and truncate > 0; got "
-                       f"{self.relaxation}, {self.goal_radius}, {self.truncate}")
-        if self.neighbours < 1 or self.max_nodes < 1 or self.max_seconds <= 0:
-            out.append("astar neighbours and max_nodes must be >= 1 and max_seconds > 0; got "
-                       f"{self.neighbours}, {self.max_nodes}, {self.max_seconds}")
-        if not 0.0 <= self.prune_threshold <= 1.0:
-            out.append(f"astar prune_threshold must be in [0, 1], got {self.prune_threshold}")
-        if self.prune not in PRUNE_MODES:
-            out.append(f"astar prune {self.prune!r} is not one of {PRUNE_MODES}")
-        return out
 
 
 @dataclass
@@ -183,7 +140,7 @@ def search(model: CIGAN, start: Tensor, goal: Tensor, config: AStarConfig, *,
     device = start.device
     z = torch.zeros(model.config.z_dim, device=device) if noise is None else noise.to(device)
     edges = _Edges(model, classifier, z, context, config.prune_threshold)
-    lazy = config.prune == "lazy"
+    lazy = config.prune is Prune.LAZY
     goal_np = goal.detach().cpu().numpy().astype(np.float64)
     start_np = start.detach().cpu().numpy().astype(np.float64)
     states = [start_np]

@@ -26,40 +26,8 @@ from torch import Tensor, nn
 from vpa.errors import PlanError
 from vpa.images import to_tensor, to_uint8
 from vpa.models.cigan import CIGAN, foreground_l1
-
-ENCODE_INITS = ("q", "prior")
-
-
-@dataclass(frozen=True)
-class EncodeConfig:
-    """How images are encoded.
-
-    Attributes:
-        restarts: R, optimisation starts per image (batched: B·R generator rows per step).
-        steps: Adam iterations.
-        lr: Adam learning rate on (s, z).
-        init: ``q`` (restart 0 at Q(s|o), the rest jittered around it) or ``prior``
-            (N(0, I) samples).
-        jitter: std of the jitter added to Q's mean for restarts 1..R-1.
-    """
-
-    restarts: int = 8
-    steps: int = 30
-    lr: float = 0.05
-    init: str = "q"
-    jitter: float = 0.5
-
-    def problems(self) -> list[str]:
-        """Every invalid field value."""
-        out = [f"encode {k} must be >= 1, got {getattr(self, k)}"
-               for k in ("restarts",) if getattr(self, k) < 1]
-        if self.steps < 0:
-            out.append(f"encode steps must be >= 0, got {self.steps}")
-        if self.lr <= 0 or self.jitter < 0:
-            out.append(f"encode lr must be > 0 and jitter >= 0, got {self.lr}, {self.jitter}")
-        if self.init not in ENCODE_INITS:
-            out.append(f"encode init {self.init!r} is not one of {ENCODE_INITS}")
-        return out
+from vpa.plan.config import EncodeConfig as EncodeConfig  # re-exported
+from vpa.plan.config import EncodeInit
 
 
 @dataclass
@@ -157,7 +125,7 @@ def encode(model: CIGAN, images: np.ndarray, *, context: np.ndarray | None = Non
         z0 = randn(b * r, z_dim)  # (B·R, Z)
         q_err, _ = _pixel_l1(model, q_mean.repeat_interleave(r, 0), z0, rows, ctx)
         q_err = q_err.view(b, r)[:, 0]  # (B,): restart 0's noise
-        if cfg.init == "q":
+        if cfg.init is EncodeInit.Q:
             s0 = q_mean.repeat_interleave(r, dim=0) + cfg.jitter * randn(b * r, s_dim)
             s0.view(b, r, s_dim)[:, 0] = q_mean  # restart 0: Q's mean itself
         else:

@@ -48,6 +48,7 @@ from vpa.data.index import DatasetIndex, file_sha256
 from vpa.errors import PlanError
 from vpa.images import to_tensor
 from vpa.models.cigan import CIGAN
+from vpa.plan.config import GraphConfig as GraphConfig  # re-exported
 
 ENCODE_BATCH = 512
 DISTANCE_ROWS = 1024
@@ -62,69 +63,6 @@ the check would cut in two still finds a path)."""
 CACHE_DIR = "graph-cache"
 """Where :func:`graph_for_run` keeps built graphs inside a CIGAN run folder."""
 _ARRAYS = ("latents", "rows", "indptr", "indices", "weights")
-
-
-@dataclass(frozen=True)
-class GraphConfig:
-    """Settings of the graph planner.
-
-    Attributes:
-        neighbours: nearest nodes each node is linked to (the links are made symmetric).
-        connect: nearest nodes the start and the goal encodings are linked to.
-        relaxation: λ in f = g + λ·h (1: shortest paths; larger: greedier).
-        max_frames: nodes at most (a seeded subset of the frames; 0: every frame).
-        dataset: the dataset whose frames are the nodes ('': the CIGAN's training dataset,
-            from its run's provenance).
-        seed: draws the subset when ``max_frames`` is set.
-        frame_check: a nearest-neighbour link whose two frames differ in more pixels than
-            this quantile of the recorded transitions' frames do costs
-            ``FLAGGED_LINK_FACTOR`` times its length, so that a path takes it only where
-            nothing else joins the two parts (0: every link costs its length, as before
-            session 6; recorded transitions are never flagged). See
-            :func:`changed_pixels` for why and what it measured.
-        redraw_retries: the planner's redraw check (0: off). After each search the path is
-            decoded and each waypoint image compared with the recorded frame it stands for
-            (:func:`vpa.plan.score.redraw_checks`: as many objects of each colour, their
-            area within 30%), and with the real start (objects keep their size along a
-            plan: rigid blocks, the rope unless it folds); a node G does not draw so is
-            avoided (entering it costs ``FLAGGED_LINK_FACTOR`` times) and the search runs
-            again, at most this many times, like a lazy collision check. The plan with the
-            fewest bad waypoints is kept. Search only: the graph itself (its cache key)
-            does not change.
-    """
-
-    neighbours: int = 10
-    connect: int = 10
-    relaxation: float = 1.0
-    max_frames: int = 0
-    dataset: str = ""
-    seed: int = 0
-    frame_check: float = 0.9
-    redraw_retries: int = 0
-
-    def problems(self) -> list[str]:
-        """Every invalid field value."""
-        out = []
-        if self.neighbours < 1 or self.connect < 1:
-            out.append(f"graph neighbours and connect must be >= 1, got {self.neighbours}, "
-                       f"{self.connect}")
-        if self.relaxation < 0 or self.max_frames < 0:
-            out.append(f"graph relaxation and max_frames must be >= 0, got {self.relaxation}, "
-                       f"{self.max_frames}")
-        if self.redraw_retries < 0:
-            out.append(f"graph redraw_retries must be >= 0 (0: off), got {self.redraw_retries}")
-        if not 0.0 <= self.frame_check <= 1.0:
-            out.append(f"graph frame_check must be a quantile in [0, 1] (0: off), got "
-                       f"{self.frame_check}")
-        return out
-
-    def key(self) -> tuple[int | str | float, ...]:
-        """What decides the graph itself (``connect``, ``relaxation`` and ``redraw_retries``
-        only the search)."""
-        base: tuple[int | str | float, ...] = (self.neighbours, self.max_frames, self.dataset,
-                                               self.seed)
-        # a graph cached before frame_check existed keeps its key
-        return (*base, self.frame_check) if self.frame_check else base
 
 
 @dataclass

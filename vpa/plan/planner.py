@@ -14,112 +14,36 @@ pruning sees pairs drawn with the start's z).
 
 from __future__ import annotations
 
-import dataclasses
 import time
-from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 import torch
 
-from vpa.config import known_fields
-from vpa.errors import PlanError, SpecError
+from vpa import domains
+from vpa.domains import Palette
+from vpa.errors import PlanError
 from vpa.images import check_image, to_tensor, to_uint8
 from vpa.models.cigan import CIGAN
 from vpa.models.classifier import TransitionClassifier
 from vpa.plan import score as scoring
-from vpa.plan.astar import AStarConfig, search
+from vpa.plan.astar import search
+from vpa.plan.config import GRAPH_PLANNERS as GRAPH_PLANNERS  # re-exported
+from vpa.plan.config import PLANNERS as PLANNERS  # re-exported
+from vpa.plan.config import EncodeConfig
+from vpa.plan.config import PlanConfig as PlanConfig  # re-exported
+from vpa.plan.config import PlannerKind as PlannerKind  # re-exported
+from vpa.plan.config import check_select as check_select  # re-exported
 from vpa.plan.decode import decode_paths
-from vpa.plan.encode import EncodeConfig, Encoding, encode
-from vpa.plan.graph import GraphConfig, GraphPath, LatentGraph
+from vpa.plan.encode import Encoding, encode
+from vpa.plan.graph import GraphPath, LatentGraph
 from vpa.plan.interpolate import interpolate
 
-PLANNERS = ("interpolate", "astar", "graph", "graph-frames")
-"""``graph`` and ``graph-frames`` are ours, not the paper's (:mod:`vpa.plan.graph`)."""
-GRAPH_PLANNERS = ("graph", "graph-frames")
-"""The planners that search the graph of recorded frames (and need it)."""
 
-
-def check_select(rule: str) -> str | None:
-    """The problem with a selection rule, or None."""
-    if rule in ("auto", "first") or (rule.startswith("index:") and rule[6:].isdigit()):
-        return None
-    return f"select {rule!r} is not 'auto', 'first' or 'index:K' (K a plan index >= 0)"
-
-
-@dataclass(frozen=True)
-class PlanConfig:
-    """Everything that decides a plan.
-
-    Attributes:
-        planner: ``interpolate`` (linear in latent space), ``astar``, ``graph`` (A* over
-            the encodings of the recorded frames, decoded by G; :mod:`vpa.plan.graph`) or
-            ``graph-frames`` (the same path, but its images are the recorded frames at its
-            nodes: retrieved, not imagined; one candidate; not for a C3IGAN, whose recorded
-            frames show other obstacles).
-        waypoints: K, transitions of an interpolated plan, and at most K of a graph plan
-            (its nodes picked evenly along the path's length; A* finds its own length).
-        samples: candidate plans (noise samples z) to decode and score.
-        select: which candidate to return: ``auto`` (best autoselect score), ``first`` or
-            ``index:K``.
-        seed: seeds the encoding restarts, the noise samples and the A* successors.
-        alpha: α of the autoselect score (paper: 3).
-        beta: β of the autoselect score (paper: 1).
-        min_object_px: components smaller than this are not objects (object check).
-        batch_size: rows per generator call when decoding (0: every pair in one call; 1: the
-            unbatched reference).
-        encode: how start and goal are encoded.
-        astar: the A* settings.
-        graph: the graph planner's settings.
-    """
-
-    planner: str = "interpolate"
-    waypoints: int = 16
-    samples: int = 8
-    select: str = "auto"
-    seed: int = 0
-    alpha: float = scoring.ALPHA
-    beta: float = scoring.BETA
-    min_object_px: int = scoring.MIN_AREA_PX
-    batch_size: int = 0
-    encode: EncodeConfig = field(default_factory=EncodeConfig)
-    astar: AStarConfig = field(default_factory=AStarConfig)
-    graph: GraphConfig = field(default_factory=GraphConfig)
-
-    def __post_init__(self) -> None:
-        problems = []
-        if self.planner not in PLANNERS:
-            problems.append(f"planner {self.planner!r} is not one of {PLANNERS}")
-        if self.waypoints < 1 or self.samples < 1 or self.min_object_px < 1:
-            problems.append("waypoints, samples and min_object_px must be >= 1; got "
-                            f"{self.waypoints}, {self.samples}, {self.min_object_px}")
-        if self.batch_size < 0:
-            problems.append(f"batch_size must be >= 0, got {self.batch_size}")
-        sel = check_select(self.select)
-        if sel:
-            problems.append(sel)
-        problems += self.encode.problems() + self.astar.problems() + self.graph.problems()
-        if problems:
-            raise SpecError("plan config: " + "; ".join(problems))
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-able dict (nested for ``encode`` and ``astar``)."""
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> PlanConfig:
-        """Build from a (possibly partial) dict; unknown keys raise SpecError."""
-        values = dict(data)
-        nested: dict[str, Any] = {"encode": EncodeConfig, "astar": AStarConfig,
-                                  "graph": GraphConfig}
-        for key, sub in nested.items():
-            if key in values and isinstance(values[key], Mapping):
-                values[key] = sub(**_known(sub, values[key], f"plan config {key}"))
-        return cls(**_known(cls, values, "plan config"))
-
-
-_known = known_fields
+def palette_of(domain: str) -> Palette | None:
+    """The colours of ``domain``'s images (None for a domain vpa does not know)."""
+    p = domains.find(domain)
+    return p.palette if p is not None else None
 
 
 @dataclass
@@ -201,8 +125,9 @@ class Planner:
         self.graph = graph
         self._blocked: dict[bytes, np.ndarray] = {}
         self.classifier = classifier.eval() if classifier is not None else None
-        self.config = config or PlanConfig()
+        self.config = (config or PlanConfig()).for_domain(domain)
         self.domain = domain
+        self.palette = palette_of(domain)
         self.device = next(cigan.parameters()).device
         if classifier is not None and classifier.config.channels != cigan.config.channels:
             raise PlanError(f"the classifier reads {classifier.config.channels}-channel images, "
@@ -336,7 +261,7 @@ class Planner:
         """
         assert self.graph is not None
         gcfg = self.config.graph
-        retries = gcfg.redraw_retries if redraw else 0
+        retries = (gcfg.redraw_retries or 0) if redraw else 0
         avoid = np.zeros(self.graph.num_nodes, dtype=bool) if retries else None
         blocked = 0
         if avoid is not None and ctx_img is not None:
@@ -368,7 +293,7 @@ class Planner:
         """(N,) bool: the graph nodes whose recorded object lies on the context's obstacles
         (kept per context image, since the planner replans in one scene)."""
         assert self.graph is not None and self.graph.frames is not None
-        palette = scoring.PALETTES.get(self.domain)
+        palette = self.palette
         if palette is None or not palette.obstacles:
             return np.zeros(self.graph.num_nodes, dtype=bool)
         key = np.ascontiguousarray(ctx_img).tobytes()
@@ -388,7 +313,7 @@ class Planner:
         last = len(g_path.latents) - 1
         refs = [start if p == 0 else goal if p == last
                 else self.graph.frame(int(g_path.nodes[p - 1])) for p in pick.tolist()]
-        palette = scoring.PALETTES.get(self.domain)
+        palette = self.palette
         ok = scoring.redraw_checks(images, np.stack([np.asarray(r).reshape(images.shape[1:])
                                                      for r in refs]), palette)
         # objects keep their size along a plan (rigid blocks; the rope, unless it folds):
@@ -447,7 +372,7 @@ class Planner:
             c = np.zeros((n, k))
         images = to_uint8(frames.reshape(n * k1, *frames.shape[2:]))
         images = images.reshape(n, k1, *images.shape[1:])  # (N, K+1, 64, 64, C)
-        palette, expected = scoring.expected_objects(self.domain, start, cfg.min_object_px)
+        palette, expected = scoring.expected_objects(self.palette, start, cfg.min_object_px)
         f = scoring.object_checks(images, palette, expected, cfg.min_object_px)  # (N, K)
         per = scoring.transition_scores(c, f, cfg.alpha, cfg.beta)  # (N, K)
         lat = paths.cpu().numpy().astype(np.float32)

@@ -25,48 +25,14 @@ The same palettes serve the graph planner's redraw check (ours, not in the paper
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import cv2
 import numpy as np
 import torch
 
-from vpa.sim import block_wall, blocks, rope, two_block
+from vpa.domains import Palette
+from vpa.plan.config import ALPHA, BETA, MIN_AREA_PX
 
-ALPHA = 3.0
-BETA = 1.0
-MIN_AREA_PX = 6
 _FOREGROUND_DIFF = 60  # grey levels from the border colour: foreground, for unknown domains
-
-
-@dataclass(frozen=True)
-class Palette:
-    """The colours of a domain's images and how many objects a frame should hold.
-
-    Attributes:
-        objects: colour (RGB, or one grey level for 1-channel images) of each object kind.
-        others: colours that are not objects (table, walls, obstacles).
-        expected: objects a valid frame holds.
-        obstacles: those of ``others`` that a context image's obstacles have (the rope's);
-            objects must not lie on them.
-    """
-
-    objects: tuple[tuple[int, ...], ...]
-    others: tuple[tuple[int, ...], ...]
-    expected: int
-    obstacles: tuple[tuple[int, ...], ...] = ()
-
-
-_ROPE = Palette(objects=((rope.ROPE_LEVEL,),),
-                others=((rope.BACKGROUND_LEVEL,), (rope.OBSTACLE_LEVEL,)), expected=1,
-                obstacles=((rope.OBSTACLE_LEVEL,),))
-PALETTES: dict[str, Palette] = {
-    "two-block": Palette(objects=two_block.BLOCK_RGBS, others=(blocks.TABLE_RGB,), expected=2),
-    "block-wall": Palette(objects=(block_wall.BLOCK_RGB,),
-                          others=(blocks.TABLE_RGB, block_wall.WALL_RGB), expected=1),
-    "rope-static": _ROPE,
-    "rope-moving": _ROPE,
-}
 
 
 def _components(mask: np.ndarray, min_area_px: int) -> int:
@@ -119,14 +85,14 @@ def count_objects(image: np.ndarray, palette: Palette | None = None,
     return _count(_labels(img[None], palette)[0], len(palette.objects), min_area_px)
 
 
-def expected_objects(domain: str, start_image: np.ndarray,
+def expected_objects(palette: Palette | None, start_image: np.ndarray,
                      min_area_px: int = MIN_AREA_PX) -> tuple[Palette | None, int]:
-    """The palette of ``domain`` and the object count a frame should hold.
+    """The palette (:attr:`vpa.domains.DomainProfile.palette`) and the object count a frame
+    should hold.
 
-    Known domains give both; for any other domain the palette is None and the count is the
-    one found on the (real) start image.
+    A known domain's palette gives the count; without one (a domain vpa does not know) the
+    count is the one found on the (real) start image.
     """
-    palette = PALETTES.get(domain)
     if palette is not None:
         return palette, palette.expected
     return None, count_objects(start_image, None, min_area_px)

@@ -1,27 +1,112 @@
 """The training job's config: one frozen dataclass, every field documented.
 
-Resolved from a preset (``debug``, ``small``, ``paper``) plus explicit overrides; unknown keys
-are errors. The resolved config is saved as ``config.json`` in the run directory.
+Resolved from a preset (``debug``, ``small``, ``paper``) plus explicit settings (``--set
+a.b=VALUE`` on the command line); unknown keys are errors. The model's own config fields are
+the nested ``net`` table (``net.z_dim=0``), checked against that model's config. The resolved
+config is saved as ``config.json`` in the run directory.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
+import enum
+import typing
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
+from functools import cache
 from typing import Any
 
-from vpa.config import known_fields
+from vpa.config import Config, Device, bounded, field_types
 from vpa.errors import SpecError
-from vpa.train.symmetries import SYMMETRIES
+
+
+class ModelKind(enum.StrEnum):
+    """What a training job trains."""
+
+    CIGAN = "cigan"
+    INVERSE = "inverse"
+    CLASSIFIER = "classifier"
+    VAE = "vae"
+    TRACKER = "tracker"
+    """The plan tracker: the inverse model trained on a CIGAN's image pairs."""
+
+    @property
+    def registry_name(self) -> str:
+        """The model it builds (:mod:`vpa.models.registry`): a tracker is an inverse model."""
+        return "inverse" if self is ModelKind.TRACKER else self.value
+
+
+class Preset(enum.StrEnum):
+    """Model sizes and training schedule, from seconds (``debug``) to the paper's."""
+
+    DEBUG = "debug"
+    SMALL = "small"
+    PAPER = "paper"
+
+
+class CiganImages(enum.StrEnum):
+    """What an inverse model trained with ``cigan_model`` sees as the CIGAN's images."""
+
+    TARGET = "target"
+    BOTH = "both"
+
+
+class Symmetry(enum.StrEnum):
+    """The inverse model's augmentation (:mod:`vpa.train.symmetries`)."""
+
+    NONE = "none"
+    D4 = "d4"
+    DOMAIN = "domain"
+    """The dataset's domain profile's (:attr:`vpa.domains.DomainProfile.symmetries`)."""
+
+
+class NetFields(Config):
+    """Base of the ``net`` tables: some of one model's config fields (the others unset)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        """The fields that are set (unset ones are None and left out)."""
+        return {k: v for k, v in super().to_dict().items() if v is not None}
 
 
 @dataclass(frozen=True)
-class TrainConfig:
+class _NoFields(NetFields):
+    """No model fields set."""
+
+
+@cache
+def net_fields(model: str) -> type[NetFields]:
+    """The ``net`` table of ``model``: each field of its config, optional (unset: None),
+    with the same bounds and help.
+
+    Raises:
+        SpecError: not a model kind.
+    """
+    from vpa.models.registry import entry
+
+    kind = ModelKind(model) if model in set(ModelKind) else None
+    if kind is None:
+        raise SpecError(f"train config: model {model!r} is not one of "
+                        f"{', '.join(m.value for m in ModelKind)}")
+    cls = entry(kind.registry_name).config
+    hints = field_types(cls)
+    specs = [(f.name, typing.Optional[hints[f.name]],  # noqa: UP045 - a runtime type
+              dataclasses.field(default=None, metadata=f.metadata))
+             for f in dataclasses.fields(cls)]  # type: ignore[arg-type]
+    made = dataclasses.make_dataclass(f"{cls.__name__}Fields", specs, bases=(NetFields,),
+                                      frozen=True)
+    made.__doc__ = cls.__doc__
+    made.__module__ = __name__
+    return made
+
+
+@dataclass(frozen=True)
+class TrainConfig(Config):
     """One training job.
 
     Attributes:
-        model: model name (``cigan``, ``inverse``, ``classifier``, ``vae``).
+        model: what to train: ``cigan``, ``inverse``, ``classifier``, ``vae``, or
+            ``tracker`` (the plan tracker: the inverse model on the CIGAN's image pairs,
+            ``cigan_images=both``, with the domain's symmetries; needs ``cigan_model``).
         dataset: dataset folder (indexed with ``vpa build``; built on demand).
         out: run directory (created; an existing run is resumed, never overwritten).
         preset: model preset and training schedule (``debug``, ``small``, ``paper``).
@@ -36,77 +121,80 @@ class TrainConfig:
         checkpoint_every: save a checkpoint every this many epochs (and at the end).
         device: ``cpu``, ``cuda`` or ``auto``.
         threads: torch CPU threads (0: torch's default).
-        model_overrides: model config fields to replace (e.g. ``{"z_dim": 0}``); channels,
-            action range and context are filled in from the dataset unless given here.
         cigan_model: for the classifier: a CIGAN run whose generated pairs serve as negatives;
-            for the inverse model: one whose images of the targets replace half of them.
+            for the inverse model and the tracker: one whose images of the targets replace
+            half of them.
         cigan_images: inverse model with ``cigan_model``: ``target`` (only o′ becomes the
             CIGAN's image) or ``both`` (o and o′ both do, with one z per row: the pair the
             tracker sees with ``reconstruct_observation``).
-        symmetries: inverse model: ``none``, or ``d4`` to turn or mirror each training pair
-            (and its action) by one of the square's eight symmetries (ours;
-            :mod:`vpa.train.symmetries`).
+        symmetries: inverse model: ``none``, ``d4`` to turn or mirror each training pair (and
+            its action) by one of the square's eight symmetries (ours;
+            :mod:`vpa.train.symmetries`), or ``domain``: the dataset's domain profile's
+            (``d4`` for the block domains).
+        net: the model's own config fields over its preset (e.g. ``net.z_dim=0``); channels,
+            action range and context come from the dataset and the domain's profile unless
+            set here.
     """
 
-    model: str
+    model: ModelKind
     dataset: str
     out: str
-    preset: str = "small"
-    epochs: int = 20
-    batch_size: int = 64
-    lr: float = 2e-4
-    beta1: float = 0.5
-    beta2: float = 0.999
-    seed: int = 0
-    val_fraction: float = 0.1
-    max_steps_per_epoch: int = 0
-    checkpoint_every: int = 1
-    device: str = "cpu"
-    threads: int = 0
-    model_overrides: dict[str, Any] = field(default_factory=dict)
+    preset: Preset = Preset.SMALL  # type: ignore[assignment]  # the field, not Config.preset
+    epochs: int = bounded(20, ge=1)
+    batch_size: int = bounded(64, ge=1)
+    lr: float = bounded(2e-4, gt=0.0)
+    beta1: float = bounded(0.5, ge=0.0, lt=1.0)
+    beta2: float = bounded(0.999, ge=0.0, lt=1.0)
+    seed: int = bounded(0, ge=0)
+    val_fraction: float = bounded(0.1, ge=0.0, lt=1.0)
+    max_steps_per_epoch: int = bounded(0, ge=0)
+    checkpoint_every: int = bounded(1, ge=1)
+    device: Device = Device.CPU
+    threads: int = bounded(0, ge=0)
     cigan_model: str = ""
-    cigan_images: str = "target"
-    symmetries: str = "none"
-
-    def __post_init__(self) -> None:
-        problems = []
-        if self.symmetries not in SYMMETRIES:
-            problems.append(f"symmetries {self.symmetries!r} is not one of {SYMMETRIES}")
-        elif self.symmetries != "none" and self.model != "inverse":
-            problems.append(f"symmetries {self.symmetries!r} is for the inverse model "
-                            "(vpa train inverse DATA --symmetries d4)")
-        if self.cigan_images not in CIGAN_IMAGES:
-            problems.append(f"cigan_images {self.cigan_images!r} is not one of {CIGAN_IMAGES}")
-        elif self.cigan_images != "target" and (self.model != "inverse" or not self.cigan_model):
-            problems.append(f"cigan_images {self.cigan_images!r} is for the inverse model with "
-                            "a CIGAN run: vpa train inverse DATA --cigan CIGAN_RUN "
-                            "--cigan-images both")
-        if self.preset not in SCHEDULES:
-            problems.append(f"preset {self.preset!r} is not one of {sorted(SCHEDULES)}")
-        for name in ("epochs", "batch_size", "checkpoint_every"):
-            if getattr(self, name) < 1:
-                problems.append(f"{name} must be >= 1, got {getattr(self, name)}")
-        if not 0.0 <= self.val_fraction < 1.0:
-            problems.append(f"val_fraction must be in [0, 1), got {self.val_fraction}")
-        if self.device not in ("cpu", "cuda", "auto"):
-            problems.append(f"device {self.device!r} is not one of ['auto', 'cpu', 'cuda']")
-        if self.lr <= 0:
-            problems.append(f"lr must be > 0, got {self.lr}")
-        if problems:
-            raise SpecError("train config: " + "; ".join(problems))
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-able dict of every field."""
-        return dataclasses.asdict(self)
+    cigan_images: CiganImages = CiganImages.TARGET
+    symmetries: Symmetry = Symmetry.NONE
+    net: NetFields = field(default_factory=_NoFields)
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> TrainConfig:
-        """Rebuild from ``to_dict()`` output; unknown keys raise SpecError."""
-        return cls(**known_fields(cls, data, "train config"))
+    def field_config(cls, name: str, data: Mapping[str, Any]) -> type[Config] | None:
+        """``net`` is the table of ``data["model"]``'s config fields."""
+        if name == "net":
+            model = data.get("model")
+            model = model.value if isinstance(model, enum.Enum) else model
+            return net_fields(str(model)) if model in set(ModelKind) else _NoFields
+        return super().field_config(name, data)
 
+    def problems(self) -> list[str]:
+        """Settings that do not go together."""
+        found = []
+        inverse = self.model in (ModelKind.INVERSE, ModelKind.TRACKER)
+        if self.symmetries is not Symmetry.NONE and not inverse:
+            found.append(f"symmetries {self.symmetries.value!r} is for the inverse model "
+                         "(vpa train inverse DATA --symmetries d4)")
+        if (self.cigan_images is not CiganImages.TARGET and self.model is not ModelKind.TRACKER
+                and (not inverse or not self.cigan_model)):
+            found.append(f"cigan_images {self.cigan_images.value!r} is for the inverse model "
+                         "with a CIGAN run: vpa train inverse DATA --cigan CIGAN_RUN "
+                         "--cigan-images both")
+        if self.model is ModelKind.TRACKER and not self.cigan_model:
+            found.append("the tracker learns from a CIGAN's images: vpa train tracker DATA "
+                         "--cigan CIGAN_RUN")
+        if self.cigan_model and self.model not in (ModelKind.CLASSIFIER, ModelKind.INVERSE,
+                                                   ModelKind.TRACKER):
+            found.append(f"--cigan is for the classifier (generated negatives), the inverse "
+                         f"model and the tracker (imagined targets), not for "
+                         f"{self.model.value!r}; drop it")
+        want = self.field_config("net", {"model": self.model})
+        if not isinstance(self.net, want or NetFields) and self.net.to_dict():
+            found.append(f"net holds {type(self.net).__name__}, not {self.model.value}'s fields")
+        return found
 
-CIGAN_IMAGES = ("target", "both")
-"""What an inverse model trained with ``cigan_model`` sees as the CIGAN's images."""
+    @property
+    def registry_name(self) -> str:
+        """The model it builds (a tracker is an inverse model)."""
+        return self.model.registry_name
+
 
 # Training schedules per preset (the model sizes live with each model's PRESETS).
 SCHEDULES: dict[str, dict[str, Any]] = {
@@ -119,11 +207,17 @@ SCHEDULES: dict[str, dict[str, Any]] = {
 # The GAN keeps DCGAN's Adam (2e-4, beta1 0.5); the regressions train faster with the usual
 # (1e-3, beta1 0.9). Measured on two-block, small preset, one CPU thread, 60 s each: the
 # inverse model at (2e-4, 0.5) stayed at the mean action (RMSE 0.090 vs 0.089 for the mean)
-# for 1000 steps; at (1e-3, 0.9) it reached 0.036. (See tools/bench_train.py and issue 5.)
+# for 1000 steps; at (1e-3, 0.9) it reached 0.036 (tools/bench_train.py).
+_INVERSE_SCHEDULE: dict[str, dict[str, Any]] = {
+    "*": {"lr": 1e-3, "beta1": 0.9},
+    # 1.8k labelled pairs: batch 32 for more updates; ~2 min on one thread
+    "small": {"batch_size": 32, "epochs": 30}}
 MODEL_SCHEDULES: dict[str, dict[str, dict[str, Any]]] = {
-    "inverse": {"*": {"lr": 1e-3, "beta1": 0.9},
-                # 1.8k labelled pairs: batch 32 for more updates; ~2 min on one thread
-                "small": {"batch_size": 32, "epochs": 30}},
+    "inverse": _INVERSE_SCHEDULE,
+    # the tracker is an inverse model on the CIGAN's image pairs, with the domain's symmetries
+    "tracker": {**_INVERSE_SCHEDULE,
+                "*": {**_INVERSE_SCHEDULE["*"], "cigan_images": "both",
+                      "symmetries": "domain"}},
 }
 
 
@@ -137,16 +231,18 @@ def schedule(model: str, preset: str) -> dict[str, Any]:
 
 
 def resolve(model: str, dataset: str, out: str, preset: str = "small",
-            **overrides: Any) -> TrainConfig:
+            sets: Iterable[str] = (), **overrides: Any) -> TrainConfig:
     """The config of a job: the preset's schedule, the model's own schedule on top
-    (``MODEL_SCHEDULES``), then ``overrides`` (None values skipped).
+    (``MODEL_SCHEDULES``), then ``overrides`` (None values skipped), then ``sets``
+    (``a.b=VALUE`` items, as ``vpa train --set``).
 
     Raises:
-        SpecError: unknown preset or key, or an invalid value.
+        SpecError: unknown model, preset or key, or an invalid value.
     """
     if preset not in SCHEDULES:
-        raise SpecError(f"train config: preset {preset!r} is not one of {sorted(SCHEDULES)}")
+        raise SpecError(f"train config: preset {preset!r} is not one of "
+                        f"{', '.join(sorted(SCHEDULES))}")
     values: dict[str, Any] = {"model": model, "dataset": dataset, "out": out, "preset": preset}
     values.update(schedule(model, preset))
     values.update({k: v for k, v in overrides.items() if v is not None})
-    return TrainConfig.from_dict(values)
+    return TrainConfig.from_dict(values).override(sets)

@@ -16,6 +16,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from vpa import domains
 from vpa.data.index import file_sha256
 from vpa.errors import TrainError
 from vpa.images import to_uint8 as images_to_uint8
@@ -31,19 +32,20 @@ from vpa.models.common import (
     GEN_OBS,
     NEXT_OBS,
     OBS,
-    check_keys,
     standard_normal,
 )
-from vpa.models.registry import entry, make_config, make_model
+from vpa.models.registry import make_config, make_model
 from vpa.train import symmetries
 from vpa.train.batches import TrainData
-from vpa.train.config import TrainConfig
+from vpa.train.config import CiganImages, Symmetry, TrainConfig
 
 
 class Job(ABC):
     """A model's training recipe."""
 
     name: str
+    #: the job's own name when it is not the model's (``tracker`` trains an ``inverse``)
+    job: str = ""
     #: which sample set the job trains on: ``pairs`` (all streams) or ``labelled``
     samples_kind: str = "pairs"
 
@@ -53,15 +55,20 @@ class Job(ABC):
         self.device = device
         self.check_data()
         overrides = self.default_overrides()
-        overrides.update(cfg.model_overrides)
+        overrides.update(cfg.net.to_dict())
         self.model: nn.Module = make_model(self.name, cfg.preset, **overrides).to(device)
 
     def check_data(self) -> None:  # noqa: B027 - optional hook
         """Raise TrainError when the dataset lacks what the model needs."""
 
     def default_overrides(self) -> dict[str, Any]:
-        """Model config fields filled in from the dataset."""
-        return {"channels": self.data.channels}
+        """Model config fields filled in from the dataset and its domain's profile."""
+        return {"channels": self.data.channels, **self.domain_net()}
+
+    def domain_net(self, *, context: bool = False) -> dict[str, Any]:
+        """The model config fields the dataset's domain asks for (none for an unknown one)."""
+        p = domains.find(self.data.domain)
+        return p.net_defaults(self.name, context=context) if p is not None else {}
 
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
         """The job's optimisers by name."""
@@ -139,7 +146,7 @@ class CiganJob(Job):
     name = "cigan"
 
     def check_data(self) -> None:
-        if not self.cfg.model_overrides.get("context", self.data.context_varies):
+        if not self.cfg.net.to_dict().get("context", self.data.context_varies):
             return
         if not self.data.has_context:
             raise TrainError(f"{self.cfg.dataset}: C3IGAN (context=true) needs context images "
@@ -158,17 +165,9 @@ class CiganJob(Job):
 
     def default_overrides(self) -> dict[str, Any]:
         # C3IGAN when the obstacles change between episodes (rope-moving, random walls).
-        out: dict[str, Any] = {"channels": self.data.channels,
-                               "context": self.data.context_varies}
-        if self.data.channels == 1:
-            out["z_dim"] = 0  # the paper drops z for the (one-channel) rope
-            # The balanced reconstruction term paints the thin rope ~3x its area at the
-            # block domains' share 0.5. Measured (session 7, small preset, 6k steps): the share
-            # at which G redraws the recorded frames at the rope's area, 0.05 for a CIGAN
-            # (74% of frames redrawn as a plausible rope, 0% at 0.5) and 0.12 for a C3IGAN
-            # (54%; at 0.05 a third of the rope's area). Moot without the term (recon_weight 0).
-            out["recon_fg_share"] = 0.12 if self.data.context_varies else 0.05
-        return out
+        context = bool(self.cfg.net.to_dict().get("context", self.data.context_varies))
+        return {"channels": self.data.channels, "context": self.data.context_varies,
+                **self.domain_net(context=context)}
 
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
         m = self.model
@@ -311,7 +310,7 @@ class InverseJob(_WithCigan):
         if g is None:
             return batch
         target = batch[NEXT_OBS]
-        both = self.cfg.cigan_images == "both"
+        both = self.cfg.cigan_images is CiganImages.BOTH
         with torch.no_grad():
             ctx = batch.get(CONTEXT) if g.config.context else None
             n = target.shape[0]
@@ -326,12 +325,16 @@ class InverseJob(_WithCigan):
             out[OBS] = torch.where(pick, imagined[:n], batch[OBS])
         return out
 
+    def provenance(self) -> dict[str, Any]:
+        """The CIGAN checkpoint read, if any, and the symmetries used (``domain`` resolved)."""
+        return {**super().provenance(), "symmetries": self.symmetry.value}
+
     def check_data(self) -> None:
         if not self.data.has_labelled:
             raise TrainError(f"{self.cfg.dataset}: the inverse model needs labelled episodes "
                              "(observations with actions) and this dataset has none; record "
                              "with a random-poke spec or convert a bag with --action-topic")
-        if self.cfg.symmetries == "d4":
+        if self.symmetry == Symmetry.D4:
             d = self.data
             problem = symmetries.layout_problem(d.domain, d.action_names,
                                                 [float(v) for v in d.action_low],
@@ -339,9 +342,18 @@ class InverseJob(_WithCigan):
             if problem:
                 raise TrainError(f"{self.cfg.dataset}: {problem}; train without --symmetries")
 
+    @property
+    def symmetry(self) -> Symmetry:
+        """The augmentation used: ``cfg.symmetries``, ``domain`` read from the profile of the
+        dataset's domain (none for a domain vpa does not know)."""
+        if self.cfg.symmetries is not Symmetry.DOMAIN:
+            return self.cfg.symmetries
+        p = domains.find(self.data.domain)
+        return Symmetry(p.symmetries) if p is not None else Symmetry.NONE
+
     def _with_symmetries(self, batch: dict[str, Tensor], gen: torch.Generator
                          ) -> dict[str, Tensor]:
-        if self.cfg.symmetries != "d4":
+        if self.symmetry is not Symmetry.D4:
             return batch
         pairs = symmetries.xy_pairs(self.data.action_names)
         assert pairs is not None  # check_data
@@ -511,7 +523,15 @@ class VaeJob(Job):
         return grid([to_uint8(o), to_uint8(recon)])
 
 
-JOBS: dict[str, type[Job]] = {j.name: j for j in (CiganJob, InverseJob, ClassifierJob, VaeJob)}
+class TrackerJob(InverseJob):
+    """The plan tracker: the inverse model on the CIGAN's image pairs (``cigan_images=both``)
+    with its domain's symmetries (:data:`vpa.train.config.MODEL_SCHEDULES`)."""
+
+    job = "tracker"
+
+
+JOBS: dict[str, type[Job]] = {j.job or j.name: j for j in (CiganJob, InverseJob, ClassifierJob,
+                                                           VaeJob, TrackerJob)}
 
 
 def check_job(cfg: TrainConfig) -> None:
@@ -524,11 +544,7 @@ def check_job(cfg: TrainConfig) -> None:
     if cfg.model not in JOBS:
         raise TrainError(f"cannot train {cfg.model!r}; trainable models are {sorted(JOBS)} "
                          "(the Q-network is fitted per goal by the batch-RL baseline)")
-    make_config(cfg.model, cfg.preset)  # preset name check with the model's own message
-    check_keys(entry(cfg.model).config, cfg.model_overrides)  # values are checked with data
-    if cfg.cigan_model and cfg.model not in ("classifier", "inverse"):
-        raise TrainError(f"--cigan is for the classifier (generated negatives) and the inverse "
-                         f"model (imagined targets), not for {cfg.model!r}; drop it")
+    make_config(cfg.registry_name, cfg.preset)  # preset name check with the model's message
 
 
 def make_job(cfg: TrainConfig, data: TrainData, device: torch.device) -> Job:

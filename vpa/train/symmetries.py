@@ -12,7 +12,7 @@ times. Which block (two-block's discrete choice) is unchanged.
 Why: the inverse model learns from the 2k labelled transitions alone (the paper's setting).
 Its held-out action error on two-block was 0.041 against 0.089 for predicting the mean, and
 on plans of true frames (``tools/oracle_plans.py``) it reached 86-98% of the suite depending
-on the seed; with ``d4``, 100% for both (the README's session-6 measurements).
+on the seed; with ``d4``, 100% for both (measured with ``tools/oracle_plans.py``).
 
     (o, o2), action = apply_d4([o, o2], action, ((0, 1),), generator)  # (dx, dy): entries 0, 1
 
@@ -26,12 +26,11 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor
 
+from vpa import domains
+
 SYMMETRIES = ("none", "d4")
 """``none``: the pairs as recorded; ``d4``: each pair turned or mirrored at random."""
 
-TOP_DOWN_DOMAINS = ("two-block", "block-wall", "rope-static", "rope-moving")
-"""Domains whose camera looks down on the table's centre with x right and y up
-(:class:`vpa.sim.render.TopDownCamera`)."""
 
 
 def xy_pairs(action_names: Sequence[str]) -> tuple[tuple[int, int], ...] | None:
@@ -54,9 +53,11 @@ def xy_pairs(action_names: Sequence[str]) -> tuple[tuple[int, int], ...] | None:
 def layout_problem(domain: str, action_names: Sequence[str], low: Sequence[float],
                    high: Sequence[float]) -> str | None:
     """Why ``d4`` cannot be used on this data, or None when it can."""
-    if domain not in TOP_DOWN_DOMAINS:
+    p = domains.find(domain)
+    if p is None or not p.top_down:
+        top_down = [n for n, q in domains.PROFILES.items() if q.top_down]
         return (f"symmetries 'd4' needs a simulated domain's top-down camera "
-                f"({', '.join(TOP_DOWN_DOMAINS)}); this dataset's domain is {domain!r}")
+                f"({', '.join(top_down)}); this dataset's domain is {domain!r}")
     pairs = xy_pairs(action_names)
     if pairs is None:
         return (f"symmetries 'd4' needs actions in (x, y) pairs, got {tuple(action_names)}")

@@ -14,7 +14,6 @@ start, so a resumed run equals an uninterrupted one.
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import json
 import os
 import time
@@ -26,8 +25,8 @@ import numpy as np
 import torch
 
 from vpa import __version__
-from vpa.errors import ModelError, RunMismatchError, TrainError, VpaError
-from vpa.models.common import ConfigBase
+from vpa.config import Config, first_difference
+from vpa.errors import RunMismatchError, SpecError, TrainError, VpaError
 from vpa.train import artifacts, checkpoint
 from vpa.train.batches import TrainData, load_train_data
 from vpa.train.config import TrainConfig
@@ -75,22 +74,29 @@ RESUMABLE_CHANGES = ("epochs", "threads", "device")
 def _check_resume(run: Path, cfg: TrainConfig) -> None:
     path = run / "config.json"
     try:
-        saved = json.loads(path.read_text())
-        TrainConfig.from_dict(saved)
+        data = json.loads(path.read_text())
+        if isinstance(data, dict) and "model_overrides" in data:  # its name before ``net``
+            data["net"] = data.pop("model_overrides")
+        saved = TrainConfig.from_dict(data).to_dict()  # a field added since: its default
     except (OSError, ValueError, TypeError, VpaError) as exc:
         raise TrainError(f"{run} is not a vpa training run ({path}: {exc}); choose another "
                          "--out") from exc
-    mine = json.loads(json.dumps(cfg.to_dict()))  # as saved: tuples become lists
-    for f in dataclasses.fields(TrainConfig):  # a field added since the run began: its default
-        if f.default is not dataclasses.MISSING:
-            saved.setdefault(f.name, f.default)
+    mine = cfg.to_dict()
     # With a model.json the model's resolved config is compared instead (_check_same_model):
-    # the same model may be asked for with other overrides once a preset's defaults change.
-    exempt = RESUMABLE_CHANGES + (("model_overrides",) if (run / "model.json").is_file() else ())
-    differ = sorted(k for k in mine if k not in exempt and saved.get(k) != mine[k])
-    if differ:
-        raise RunMismatchError(f"{run} is a run with a different config ({', '.join(differ)} "
-                               "differ); resume with the same settings or choose another --out")
+    # the same model may be asked for with other settings once a preset's defaults change.
+    exempt = RESUMABLE_CHANGES + (("net",) if (run / "model.json").is_file() else ())
+    differ = first_difference({k: v for k, v in saved.items() if k not in exempt},
+                              {k: v for k, v in mine.items() if k not in exempt})
+    if differ is not None:
+        raise RunMismatchError(f"{run} is a run with a different config ({differ} differs: "
+                               f"{_at(saved, differ)!r} there, {_at(mine, differ)!r} now); "
+                               "resume with the same settings or choose another --out")
+
+
+def _at(tree: Any, dotted: str) -> Any:
+    for part in dotted.split("."):
+        tree = tree.get(part) if isinstance(tree, dict) else None
+    return tree
 
 
 def _check_same_data(run: Path, data: TrainData) -> None:
@@ -108,7 +114,7 @@ def _check_same_data(run: Path, data: TrainData) -> None:
                          "--out")
 
 
-def _check_same_model(run: Path, config: ConfigBase) -> None:
+def _check_same_model(run: Path, config: Config) -> None:
     """A resumed run must rebuild the model it saved (a preset's defaults may have changed).
 
     The saved config is read back with ``from_dict``, so a field the saved model.json lacks
@@ -122,16 +128,24 @@ def _check_same_model(run: Path, config: ConfigBase) -> None:
         saved = json.loads(path.read_text())["config"]
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise TrainError(f"{path} is unreadable ({exc}); choose another --out") from exc
-    with contextlib.suppress(ModelError, TypeError):  # a field since removed: compare as is
+    with contextlib.suppress(SpecError, TypeError):  # a field since removed: compare as is
         saved = json.loads(json.dumps(type(config).from_dict(saved).to_dict()))
     mine = json.loads(json.dumps(config.to_dict()))  # as saved: tuples become lists
     differ = sorted(k for k in set(saved) | set(mine) if saved.get(k) != mine.get(k))
     if differ:
-        sets = " ".join(f"--set {k}={json.dumps(saved.get(k), separators=(',', ':'))}"
-                        for k in differ)
+        sets = " ".join(f"--set net.{k}={_toml(saved.get(k))}" for k in differ)
         raise RunMismatchError(f"{run} holds a model built with other settings "
                                f"({', '.join(differ)}; the preset's defaults may have changed "
                                f"since): resume with {sets}, or choose another --out")
+
+
+def _toml(value: Any) -> str:
+    """A value as a TOML literal (what ``--set`` reads)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return json.dumps(value)
+    return json.dumps(value, separators=(", ", ":"))
 
 
 def train(cfg: TrainConfig, *, progress: bool = True, data: TrainData | None = None) -> Result:
@@ -192,7 +206,7 @@ def _train(cfg: TrainConfig, run: Path, resuming: bool, device: torch.device, pr
     first_step = step
     run.mkdir(parents=True, exist_ok=True)
     _write_json(run / "config.json", cfg.to_dict())
-    _write_json(run / "model.json", {"name": cfg.model,
+    _write_json(run / "model.json", {"name": cfg.registry_name,
                                      "config": job.model.config.to_dict()})  # type: ignore
     _write_json(run / "provenance.json", {
         "vpa_version": __version__, "seed": cfg.seed, "dataset": str(cfg.dataset),
@@ -218,7 +232,7 @@ def _train(cfg: TrainConfig, run: Path, resuming: bool, device: torch.device, pr
         if picture is not None:
             artifacts.save_png(run / "samples" / f"epoch_{epoch:03d}.png", picture)
         if (epoch + 1) % cfg.checkpoint_every == 0 or epoch + 1 == cfg.epochs:
-            checkpoint.save(last, model_name=cfg.model, model=job.model,
+            checkpoint.save(last, model_name=cfg.registry_name, model=job.model,
                             optimizers=optimizers, epoch=epoch, step=step)
         metrics.flush()
         artifacts.plot_losses(metrics.frame(), run / "losses.png",
@@ -226,7 +240,7 @@ def _train(cfg: TrainConfig, run: Path, resuming: bool, device: torch.device, pr
     if start_epoch >= cfg.epochs:  # a finished run asked again: report what it reached
         final = _last_val(metrics)
     total = wait + compute
-    result = Result(run_dir=str(run), model=cfg.model, epochs=cfg.epochs, steps=step,
+    result = Result(run_dir=str(run), model=str(cfg.model), epochs=cfg.epochs, steps=step,
                     seconds=time.perf_counter() - t0, final=final,
                     resumed_from_epoch=start_epoch, data_wait_share=wait / total if total else 0.0,
                     steps_per_s=(step - first_step) / total if total else 0.0)
