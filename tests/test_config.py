@@ -108,3 +108,50 @@ def test_help_defaults_choices_and_differences() -> None:
     a, b = Outer().to_dict(), Outer().override(["inner.rate=0.25"]).to_dict()
     assert first_difference(a, b) == "inner.rate" and first_difference(a, a) is None
     assert math.isclose(Outer().get_path("inner.rate"), 0.5)
+
+
+@dataclass(frozen=True)
+class WithPresets(Config):
+    """Presets.
+
+    Attributes:
+        k: a count.
+        mode: how fast.
+    """
+
+    k: int = bounded(1, ge=1)
+    mode: Mode = Mode.FAST
+
+
+WithPresets.PRESET_TABLE = {"big": WithPresets(k=9)}
+
+
+def test_presets_and_direct_construction_take_plain_values() -> None:
+    assert WithPresets.preset("big") == WithPresets(k=9)
+    assert WithPresets.preset("big", mode="slow").mode is Mode.SLOW
+    with pytest.raises(SpecError, match="with presets config: unknown preset 'huge'; presets "
+                                        "are big"):
+        WithPresets.preset("huge")
+    with pytest.raises(SpecError, match=r"unknown key\(s\) 'kk'"):
+        WithPresets.preset("big", kk=1)
+    # a str for an enum and a mapping for a nested config are converted, as from_dict does
+    cfg = Outer(mode="slow", inner={"k": 3}, sizes=[4])  # type: ignore[arg-type]
+    assert cfg.mode is Mode.SLOW and cfg.inner == Inner(k=3) and cfg.sizes == (4,)
+    with pytest.raises(SpecError, match="mode 'medium' is not one of fast, slow"):
+        Outer(mode="medium")  # type: ignore[arg-type]
+
+
+def test_a_nested_table_may_depend_on_another_field() -> None:
+    from vpa.train.config import TrainConfig
+
+    cfg = TrainConfig.from_dict({"model": "vae", "dataset": "d", "out": "o"})
+    assert cfg.override(["net.latent_dim=3"]).net.to_dict() == {"latent_dim": 3}
+    assert TrainConfig.from_dict(cfg.override(["net.latent_dim=3"]).to_dict()).net.to_dict() == {
+        "latent_dim": 3}
+    with pytest.raises(SpecError, match=r"^net: unknown key\(s\) 'z_dim'; valid keys here: "
+                                        r"channels, width, latent_dim, beta$"):
+        cfg.override(["net.z_dim=0"])  # a CIGAN field, not the VAE's
+    gan = TrainConfig.from_dict({"model": "cigan", "dataset": "d", "out": "o"})
+    assert gan.override(["net.z_dim=0"]).net.to_dict() == {"z_dim": 0}
+    with pytest.raises(SpecError, match="net: z_dim must be >= 0, got -1"):
+        gan.override(["net.z_dim=-1"])

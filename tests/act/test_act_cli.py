@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -79,3 +80,24 @@ def test_act_executes_a_reviewed_plan(kit: Kit, tmp_path: Path,
     assert main(["act", "--domain", "block-wall", "--plan", str(image_plan), "--model",
                  f",{kit.inverse}", "--out", str(out)]) == 2
     assert "no ground-truth state" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("args", "match"), [
+    (["--set", "plan.bogus=1"], r"plan: unknown key\(s\) 'bogus'; valid keys here: planner, "),
+    (["--set", "bogus=1"], r"act config: unknown key\(s\) 'bogus'; valid keys here: method, "),
+    (["--max-steps", "-2"], r"act config: max_steps must be >= 1, got -2$"),
+    (["--samples", "0"], r"plan config: samples must be >= 1, got 0$"),
+    (["--set", "plan.alpha=nan"], r"plan: alpha must be a finite number, got nan$"),
+    (["--set", "plan.graph.redraw_retries=-1"], r"graph: redraw_retries must be >= 0, got -1$"),
+    (["--planner", "dijkstra"], r"planner 'dijkstra' is not one of interpolate, astar, graph"),
+    (["--set", "max_steps"], r"--set 'max_steps': expected KEY=VALUE"),
+])
+def test_a_bad_setting_is_one_line_before_anything_loads(
+        args: list[str], match: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "act"
+    assert main(["act", "--domain", "block-wall", "--seed", "0", "--inverse",
+                 str(tmp_path / "no-such-run"), "--out", str(out), *args]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("vpa act: error: ") and err.count("\n") == 1
+    assert re.search(match, err.strip()), err
+    assert not out.exists()

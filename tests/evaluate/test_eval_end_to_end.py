@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -169,3 +170,48 @@ def test_a_bad_act_setting_is_refused_before_the_folder_is_made(kits, tmp_path: 
         evaluate(EvalConfig.from_dict({**cfg.to_dict(), "act": {
             **TEST_ACT, "reconstruct_observation": "maybe"}}), progress=False)
     assert not out.exists()  # so the corrected rerun is not refused as "another config"
+
+
+@pytest.mark.parametrize(("args", "match"), [
+    (["--set", "act.bogus=1"], r"act: unknown key\(s\) 'bogus'; valid keys here: method, "),
+    (["--set", "bogus=1"], r"eval config: unknown key\(s\) 'bogus'; valid keys here: suite, "),
+    (["--tasks", "-1"], r"eval config: tasks must be >= 0, got -1$"),
+    (["--set", "act.plan.alpha=nan"], r"act.plan: alpha must be a finite number, got nan$"),
+    (["--set", "rl.iterations=0"], r"rl: iterations must be >= 1, got 0$"),
+    (["--threads", "-2"], r"eval config: threads must be >= 0, got -2$"),
+    (["--methods", "vpa+dijkstra"], r"unknown method 'vpa\+dijkstra'"),
+])
+def test_vpa_eval_refuses_a_bad_setting_in_one_line(
+        args: list[str], match: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "run"
+    assert main(["eval", "block-wall", "--cigan", "c", "--inverse", "i", "--out", str(out),
+                 *args]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("vpa eval: error: ") and err.count("\n") == 1
+    assert re.search(match, err.strip()), err
+    assert not out.exists()
+
+
+def test_vpa_eval_without_methods_runs_the_best_configuration(
+        kits, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    kit = kits("block-wall")
+    out = tmp_path / "run"
+    sets = [f"act.{k}={v}" for k, v in (("max_steps", 3), ("plan.waypoints", 2),
+                                        ("plan.samples", 2), ("plan.encode.steps", 1))]
+    argv = ["eval", "block-wall", "--cigan", str(kit.cigan), "--inverse", str(kit.inverse),
+            "--classifier", str(kit.classifier), "--out", str(out), "--tasks", "1",
+            "--no-figure", *[a for s in sets for a in ("--set", s)]]
+    assert main(argv) == 0
+    captured = capsys.readouterr()
+    assert "configuration of vpa+graph+final: vpa: planner graph, 2 samples, select auto, " \
+           "final_approach on, reconstruct_observation off, steps_per_waypoint 3, " \
+           "max_steps 3" in captured.err
+    saved = json.loads((out / "eval.json").read_text())
+    assert saved["methods"] == ["vpa+graph+final", "inverse-only"]
+    assert EvalConfig.from_dict({k: v for k, v in saved.items() if k != "suite_name"})
+    labels = {r.label for t in build_report(out).tables for r in t.rows}
+    assert labels == {"vpa+graph+final", "inverse-only"}
+    # the same folder with another setting: refused, naming the first key that differs
+    assert main([*argv, "--set", "act.plan.graph.redraw_retries=5"]) == 2
+    err = capsys.readouterr().err
+    assert "another config (act.plan.graph.redraw_retries: None there, 5 now)" in err
