@@ -178,6 +178,14 @@ class Config:
         return node
 
 
+class Preset(enum.StrEnum):
+    """A job's size, from seconds (``debug``, for tests) to the paper's."""
+
+    DEBUG = "debug"
+    SMALL = "small"
+    PAPER = "paper"
+
+
 class Device(enum.StrEnum):
     """Where a job computes (``auto``: CUDA when torch sees it)."""
 
@@ -287,6 +295,13 @@ def first_difference(a: Any, b: Any, where: str = "") -> str | None:
                 return found
         return None
     return None if a == b else (where or "(the whole config)")
+
+
+def value_at(tree: Any, dotted: str) -> Any:
+    """The value at a dotted key of a ``to_dict()`` tree (None where there is none)."""
+    for part in dotted.split("."):
+        tree = tree.get(part) if isinstance(tree, Mapping) else None
+    return tree
 
 
 def field_help(cls: type, name: str) -> str:

@@ -7,9 +7,10 @@ import json
 
 import pytest
 import torch
+from support.train_kit import DOMAIN_HEADS
 
 from vpa.errors import ModelError, SpecError
-from vpa.models.inverse import DOMAIN_HEADS, ActionHead, InverseConfig, InverseModel, losses
+from vpa.models.inverse import ActionHead, InverseConfig, InverseModel, losses
 
 B = 8
 RANGES = {

@@ -6,6 +6,7 @@ import json
 
 import pytest
 import torch
+from support.train_kit import DOMAIN_HEADS
 
 from vpa.errors import ModelError, SpecError
 from vpa.models import cigan, classifier, inverse, qnet, vae
@@ -68,7 +69,7 @@ def test_unknown_name_preset_and_key_are_named() -> None:
 
 
 def test_overrides_apply_and_lists_become_tuples() -> None:
-    model = make_model("inverse", "debug", **inverse.DOMAIN_HEADS["block_wall"],
+    model = make_model("inverse", "debug", **DOMAIN_HEADS["block_wall"],
                        action_low=[-0.05, -0.05], action_high=[0.05, 0.05])  # fmt: skip
     assert model.config.action_low == (-0.05, -0.05)
     assert model.config.channels == 3

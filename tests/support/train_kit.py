@@ -36,3 +36,13 @@ def synthetic(factory: Any, folder: Path, streams: dict[str, int], *, steps: int
         for seed in range(count):
             factory(folder, stream=stream, steps=steps, domain=domain, size=64, seed=seed)
     return folder
+
+
+DOMAIN_HEADS: dict[str, dict[str, Any]] = {
+    "rope": {"channels": 1, "head_dims": (2, 2), "n_choices": 0},
+    "block_wall": {"channels": 3, "head_dims": (2,), "n_choices": 0},
+    "two_block": {"channels": 3, "head_dims": (2,), "n_choices": 2},
+}
+"""Inverse-model action layouts of the simulated domains, to pass beside an action range, e.g.
+``make_model("inverse", "debug", **DOMAIN_HEADS["two_block"], action_low=..., action_high=...)``
+(training reads them from the dataset)."""

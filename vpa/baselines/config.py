@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from vpa.config import Config, bounded
+from vpa.config import Config, Preset, bounded
 
 
 @dataclass(frozen=True)
@@ -31,7 +31,7 @@ class FQIConfig(Config):
         threads: torch CPU threads while fitting (0: leave torch's setting).
     """
 
-    net_preset: str = "small"
+    net_preset: Preset = Preset.SMALL
     hidden: tuple[int, ...] = bounded((64, 64), ge=1)
     iterations: int = bounded(8, ge=1)
     steps_per_iteration: int = bounded(100, ge=1)
@@ -43,18 +43,11 @@ class FQIConfig(Config):
     seed: int = bounded(0, ge=0)
     threads: int = bounded(0, ge=0)
 
-    def problems(self) -> list[str]:
-        """The Q network's preset must exist."""
-        presets = ("debug", "small", "paper")  # those of every model (vpa.models.qnet)
-        if self.net_preset not in presets:
-            return [f"net_preset {self.net_preset!r} is not one of {', '.join(presets)}"]
-        return []
-
 
 FQIConfig.PRESET_TABLE = {
-    "debug": FQIConfig(net_preset="debug", hidden=(), iterations=2, steps_per_iteration=5,
+    "debug": FQIConfig(net_preset=Preset.DEBUG, hidden=(), iterations=2, steps_per_iteration=5,
                        batch_size=16, n_action_samples=4, n_act_samples=16),
     "small": FQIConfig(),
-    "paper": FQIConfig(net_preset="paper", hidden=(), iterations=20, steps_per_iteration=300,
+    "paper": FQIConfig(net_preset=Preset.PAPER, hidden=(), iterations=20, steps_per_iteration=300,
                        batch_size=256, n_action_samples=100),
 }

@@ -15,7 +15,7 @@ from typing import Any, Self
 
 from vpa.act.config import ActConfig
 from vpa.baselines.config import FQIConfig
-from vpa.config import Config, Device, bounded
+from vpa.config import Config, Device, Preset, bounded
 from vpa.evaluate.methods import BEST, INVERSE_ONLY, VPA, Method, parse_methods
 
 DEFAULT_METHODS = (BEST, INVERSE_ONLY)
@@ -75,7 +75,7 @@ class EvalConfig(Config):
     threads: int = bounded(0, ge=0)
     report: bool = True
     figure: bool = True
-    rl_preset: str = "small"
+    rl_preset: Preset = Preset.SMALL
     act: ActConfig = field(default_factory=ActConfig)
     rl: FQIConfig | None = None
 
@@ -98,9 +98,6 @@ class EvalConfig(Config):
         found = []
         if not self.out:
             found.append("out must be set (the run folder: --out DIR)")
-        if self.rl_preset not in FQIConfig.PRESET_TABLE:
-            found.append(f"rl_preset {self.rl_preset!r} is not one of "
-                         f"{', '.join(FQIConfig.PRESET_TABLE)}")
         if found:
             return found
         methods = parse_methods(list(self.methods))

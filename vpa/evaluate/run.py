@@ -38,7 +38,7 @@ from typing import Any
 from vpa.act.config import ActConfig
 from vpa.act.task import Task
 from vpa.baselines.batch_rl import method_slug
-from vpa.config import first_difference, torch_device
+from vpa.config import first_difference, torch_device, value_at
 from vpa.errors import SpecError, VpaError
 from vpa.evaluate.config import DEFAULT_METHODS as DEFAULT_METHODS  # re-exported
 from vpa.evaluate.config import EvalConfig as EvalConfig  # re-exported
@@ -155,16 +155,11 @@ def _check_resume(out: Path, cfg: EvalConfig) -> None:
     differ = first_difference({k: v for k, v in old.items() if k not in skip},
                               {k: v for k, v in mine.items() if k not in skip})
     if differ is not None:
+        there, now = value_at(old, differ), value_at(mine, differ)
         raise SpecError(f"{out} holds an evaluation with another config ({differ}: "
-                        f"{_at(old, differ)!r} there, {_at(mine, differ)!r} now); resume with "
+                        f"{there!r} there, {now!r} now); resume with "
                         "the same settings (methods and --tasks may change) or choose another "
                         "--out")
-
-
-def _at(tree: Any, dotted: str) -> Any:
-    for part in dotted.split("."):
-        tree = tree.get(part) if isinstance(tree, dict) else None
-    return tree
 
 
 def _write_config(out: Path, cfg: EvalConfig, suite: Suite) -> None:

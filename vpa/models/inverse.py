@@ -20,7 +20,7 @@ and drop points. Every head ends in tanh, scaled to the action range.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import torch
 import torch.nn.functional as F
@@ -123,14 +123,6 @@ PRESETS: dict[str, InverseConfig] = {
     "paper": InverseConfig(),
 }
 InverseConfig.PRESET_TABLE = PRESETS
-
-# Action layouts per domain, to pass as overrides beside the domain's action range, e.g.
-# make_model("inverse", "small", **DOMAIN_HEADS["two_block"], action_low=..., action_high=...).
-DOMAIN_HEADS: dict[str, dict[str, Any]] = {
-    "rope": {"channels": 1, "head_dims": (2, 2), "n_choices": 0},
-    "block_wall": {"channels": 3, "head_dims": (2,), "n_choices": 0},
-    "two_block": {"channels": 3, "head_dims": (2,), "n_choices": 2},
-}
 
 
 # --- model ---------------------------------------------------------------------------------

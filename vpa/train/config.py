@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from functools import cache
 from typing import Any
 
-from vpa.config import Config, Device, bounded, field_types
+from vpa.config import Config, Device, Preset, bounded, field_types
 from vpa.errors import SpecError
 
 
@@ -34,14 +34,6 @@ class ModelKind(enum.StrEnum):
     def registry_name(self) -> str:
         """The model it builds (:mod:`vpa.models.registry`): a tracker is an inverse model."""
         return "inverse" if self is ModelKind.TRACKER else self.value
-
-
-class Preset(enum.StrEnum):
-    """Model sizes and training schedule, from seconds (``debug``) to the paper's."""
-
-    DEBUG = "debug"
-    SMALL = "small"
-    PAPER = "paper"
 
 
 class CiganImages(enum.StrEnum):

@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from vpa import __version__
-from vpa.config import Config, first_difference
+from vpa.config import Config, first_difference, value_at
 from vpa.errors import RunMismatchError, SpecError, TrainError, VpaError
 from vpa.train import artifacts, checkpoint
 from vpa.train.batches import TrainData, load_train_data
@@ -88,15 +88,10 @@ def _check_resume(run: Path, cfg: TrainConfig) -> None:
     differ = first_difference({k: v for k, v in saved.items() if k not in exempt},
                               {k: v for k, v in mine.items() if k not in exempt})
     if differ is not None:
+        there, now = value_at(saved, differ), value_at(mine, differ)
         raise RunMismatchError(f"{run} is a run with a different config ({differ} differs: "
-                               f"{_at(saved, differ)!r} there, {_at(mine, differ)!r} now); "
+                               f"{there!r} there, {now!r} now); "
                                "resume with the same settings or choose another --out")
-
-
-def _at(tree: Any, dotted: str) -> Any:
-    for part in dotted.split("."):
-        tree = tree.get(part) if isinstance(tree, dict) else None
-    return tree
 
 
 def _check_same_data(run: Path, data: TrainData) -> None:
