@@ -215,3 +215,23 @@ def test_vpa_eval_without_methods_runs_the_best_configuration(
     assert main([*argv, "--set", "act.plan.graph.redraw_retries=5"]) == 2
     err = capsys.readouterr().err
     assert "another config (act.plan.graph.redraw_retries: None there, 5 now)" in err
+
+
+def test_an_eval_json_of_the_flat_layout_is_read(tmp_path: Path) -> None:
+    from vpa.evaluate.run import _check_resume, _saved_config
+
+    (tmp_path / "eval.json").write_text(json.dumps({
+        "suite": "block-wall", "methods": ["vpa"], "out": str(tmp_path), "cigan": "c",
+        "inverse": "i", "act": {"max_steps": 80, "n_plan_samples": 4,
+                                "plan_options": {"graph": {"redraw_retries": 3}}},
+        "rl": {}, "suite_name": "block-wall"}))
+    saved = _saved_config(tmp_path)
+    assert saved is not None and saved.rl is None
+    assert (saved.act.max_steps, saved.act.plan.samples, saved.act.plan.graph.redraw_retries) == (
+        80, 4, 3)
+    _check_resume(tmp_path, saved)
+    with pytest.raises(SpecError, match=r"another config \(act.plan.samples: 4 there, 8 now\)"):
+        _check_resume(tmp_path, saved.override(["act.plan.samples=8"]))
+    (tmp_path / "eval.json").write_text("[1, 2]")
+    with pytest.raises(SpecError, match="eval.json is not an evaluation's config"):
+        _check_resume(tmp_path, saved)
