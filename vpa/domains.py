@@ -148,10 +148,9 @@ class DomainProfile:
 
 _BLOCK_ACT = {"planner": "interpolate", "waypoints": 16}
 # The balanced reconstruction term paints the thin rope ~3x its area at the block domains'
-# share 0.5; the share at which G redraws the recorded frames at the rope's area is 0.05 for
-# a CIGAN (74% of frames redrawn as a plausible rope, 0% at 0.5) and 0.12 for a C3IGAN (54%;
-# at 0.05 a third of the rope's area), small preset, 6k steps. The paper
-# drops z for the rope. Moot without the term (recon_weight 0).
+# share 0.5; 0.05 (a CIGAN) and 0.12 (a C3IGAN) are the shares at which G redraws the
+# recorded frames at the rope's area (docs/findings.md, "The foreground's share of the
+# reconstruction"). The paper drops z for the rope. Moot without the term (recon_weight 0).
 _ROPE_NET = _frozen({"z_dim": 0, "recon_fg_share": 0.05})
 _ROPE_C3_NET = _frozen({"recon_fg_share": 0.12})
 # The rope's graph plans: redraw each waypoint and search again around nodes G draws wrong.

@@ -259,17 +259,15 @@ PRESETS: dict[str, CIGANConfig] = {
     # Tiny: a forward + backward takes milliseconds (tests, CI).
     "debug": CIGANConfig(channels=3, s_dim=4, z_dim=2, width=4, posterior_hidden=8,
                          transition_hidden=(8,), context_width=2, context_dim=4),
-    # Trains on a 2-core CPU in minutes on 64x64 images; rope jobs override channels/z_dim.
-    # Unlike the appendix table, D has no BatchNorm (spectral normalisation only): D sees real
-    # and generated pairs in separate batches, and with BatchNorm after every convolution
-    # this small G learned to hide s in a global tint that the batch statistics normalise
-    # away, drew no block, and D won (p_fake 0.02); without it the same 2.4k steps drew the
-    # block in ~80% of samples with p_fake ~0.28 (a probe without tools). The
+    # Trains on a 2-core CPU in minutes on 64x64 images; the domain's profile sets the
+    # rope's fields (vpa.domains). Unlike the appendix table, D has no BatchNorm (spectral
+    # normalisation only): D sees real and generated pairs in separate batches, and with
+    # BatchNorm this small G hid s in a global tint the batch statistics normalise away. The
     # schedule is compressed to the CPU's few thousand steps: instance noise gone after 4
     # epochs, the information weight raised every epoch. Also unlike the paper, G and Q
     # learn to reproduce real pairs (recon_weight 10, balanced over object and scene
-    # pixels): without it encoding a real start or goal frame reached a one-block image for
-    # 6% of frames, with it for 100% (block-wall, 5.4k steps).
+    # pixels), so that encoding a real start or goal lands on an image of the object.
+    # Measurements: docs/findings.md, "The generative model".
     "small": CIGANConfig(channels=3, s_dim=10, z_dim=2, width=16, posterior_hidden=32,
                          transition_hidden=(32, 32), context_width=8, context_dim=16,
                          d_batchnorm=False, instance_noise_anneal_epochs=4,

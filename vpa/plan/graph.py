@@ -294,7 +294,9 @@ def graph_for_run(cigan: CIGAN, config: GraphConfig, trained_on: str,
     folder = config.dataset or trained_on
     if not folder:
         raise PlanError("the graph planner needs the frames the CIGAN was trained on and its "
-                        "run records no dataset; set graph.dataset=DIR")
+                        "run records no dataset; name it with --set plan.graph.dataset=DIR "
+                        "(vpa plan: graph.dataset, vpa eval: act.plan.graph.dataset) or plan "
+                        "another way (--planner interpolate)")
     index = DatasetIndex.open(folder)
     cache = None
     if run is not None and checkpoint_path(run).is_file():

@@ -197,9 +197,8 @@ SCHEDULES: dict[str, dict[str, Any]] = {
 
 # Per model, on top of the preset's schedule: key "*" for every preset, else a preset name.
 # The GAN keeps DCGAN's Adam (2e-4, beta1 0.5); the regressions train faster with the usual
-# (1e-3, beta1 0.9). Measured on two-block, small preset, one CPU thread, 60 s each: the
-# inverse model at (2e-4, 0.5) stayed at the mean action (RMSE 0.090 vs 0.089 for the mean)
-# for 1000 steps; at (1e-3, 0.9) it reached 0.036 (tools/bench_train.py).
+# (1e-3, beta1 0.9): at DCGAN's the inverse model stayed at the mean action for 1000 steps
+# (docs/findings.md, "Adam for the regressions").
 _INVERSE_SCHEDULE: dict[str, dict[str, Any]] = {
     "*": {"lr": 1e-3, "beta1": 0.9},
     # 1.8k labelled pairs: batch 32 for more updates; ~2 min on one thread
