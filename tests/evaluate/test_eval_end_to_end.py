@@ -233,5 +233,5 @@ def test_an_eval_json_of_the_flat_layout_is_read(tmp_path: Path) -> None:
     with pytest.raises(SpecError, match=r"another config \(act.plan.samples: 4 there, 8 now\)"):
         _check_resume(tmp_path, saved.override(["act.plan.samples=8"]))
     (tmp_path / "eval.json").write_text("[1, 2]")
-    with pytest.raises(SpecError, match="eval.json is not an evaluation's config"):
+    with pytest.raises(SpecError, match=r"eval\.json is not an evaluation's config"):
         _check_resume(tmp_path, saved)
