@@ -37,6 +37,7 @@ import tomllib
 import types
 import typing
 from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
 from functools import cache
 from typing import Any, ClassVar, Self
 
@@ -201,6 +202,24 @@ def torch_device(name: str) -> str:
 
         return "cuda" if torch.cuda.is_available() else "cpu"
     return str(name)
+
+
+@dataclass(frozen=True)
+class Compute(Config):
+    """Where and how fast a command computes (``vpa plan``, ``vpa act``).
+
+    Attributes:
+        device: ``cpu``, ``cuda`` or ``auto`` (CUDA when torch sees it).
+        threads: torch CPU threads (0: torch's default).
+    """
+
+    device: Device = Device.CPU
+    threads: int = bounded(0, ge=0)
+
+    @property
+    def torch_device(self) -> str:
+        """The torch device name."""
+        return torch_device(self.device)
 
 
 # -- helpers used by configs and the command line ---------------------------------------------

@@ -91,6 +91,8 @@ def test_act_executes_a_reviewed_plan(kit: Kit, tmp_path: Path,
     (["--set", "plan.graph.redraw_retries=-1"], r"graph: redraw_retries must be >= 0, got -1$"),
     (["--planner", "dijkstra"], r"planner 'dijkstra' is not one of interpolate, astar, graph"),
     (["--set", "max_steps"], r"--set 'max_steps': expected KEY=VALUE"),
+    (["--threads", "-2"], r"compute config: threads must be >= 0, got -2$"),
+    (["--device", "tpu"], r"compute config: device 'tpu' is not one of cpu, cuda, auto$"),
 ])
 def test_a_bad_setting_is_one_line_before_anything_loads(
         args: list[str], match: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -16,6 +16,7 @@ from typing import Any
 from vpa.act.config import ActConfig
 from vpa.cli._options import add_flags, add_set, flag_values
 from vpa.cli.plan import add_model_arguments, parse_params
+from vpa.config import Compute
 from vpa.plan.config import PlanConfig
 
 NAME = "act"
@@ -126,15 +127,16 @@ def run(args: argparse.Namespace) -> int:
     from vpa.errors import ModelError
 
     cfg = act_config(args, args.domain)  # a bad setting fails before anything loads
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    compute = Compute.from_dict(flag_values(args, Compute))
+    if compute.threads:
+        torch.set_num_threads(compute.threads)
     cigan, inverse, classifier = parse_model_arg(args.model, args.cigan, args.inverse,
                                                  args.classifier)
     if not inverse:
         raise ModelError("vpa act needs an inverse-model run: --model CIGAN,INVERSE[,CLASSIFIER]"
                          " or --inverse RUN")
     tasks, plan_file = _tasks(args)
-    models = Models.load(cigan, inverse, classifier, device=args.device,
+    models = Models.load(cigan, inverse, classifier, device=compute.torch_device,
                          goal_inverse=args.goal_inverse)
     if cfg.method == "vpa" and (problem := models.tracker_mismatch()):
         print(f"warning: {problem}", file=sys.stderr)

@@ -13,6 +13,7 @@ from typing import Any
 
 from vpa.act.config import ActConfig
 from vpa.cli._options import add_flags, add_set, flag_values
+from vpa.config import Compute
 from vpa.plan.config import PlanConfig
 
 NAME = "plan"
@@ -49,8 +50,7 @@ def add_model_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cigan", help="CIGAN run directory (overrides --model's first entry)")
     p.add_argument("--inverse", help="inverse-model run directory")
     p.add_argument("--classifier", help="transition-classifier run directory")
-    p.add_argument("--device", default="cpu", help="cpu | cuda (default cpu)")
-    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: default)")
+    add_flags(p, Compute, ("device", "threads"))
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -83,17 +83,18 @@ def run(args: argparse.Namespace) -> int:
     from vpa.plan.start_goal import load_image_source
 
     config = BEST_PLAN.replace(**flag_values(args, PlanConfig, PLAN_FLAGS)).override(args.set)
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    compute = Compute.from_dict(flag_values(args, Compute))
+    if compute.threads:
+        torch.set_num_threads(compute.threads)
     cigan_run, inverse_run, classifier_run = parse_model_arg(args.model, args.cigan,
                                                              args.inverse, args.classifier)
     if not cigan_run:
         raise ModelError("vpa plan needs a CIGAN run: --model CIGAN_RUN[,INVERSE,CLASSIFIER]")
     if inverse_run:
-        models = Models.load(cigan_run, inverse_run, classifier_run, device=args.device)
+        models = Models.load(cigan_run, inverse_run, classifier_run, device=compute.torch_device)
         cigan, classifier, prov = models.cigan, models.classifier, models.provenance
     else:
-        cigan, classifier = _load_planning(cigan_run, classifier_run, args.device)
+        cigan, classifier = _load_planning(cigan_run, classifier_run, compute.torch_device)
         prov = {role: run_provenance(r) for role, r in
                 (("cigan", cigan_run), ("classifier", classifier_run)) if r}
     if cigan is None:
