@@ -156,7 +156,7 @@ class CiganJob(Job):
         if missing:
             raise TrainError(f"{self.cfg.dataset}: C3IGAN needs a context image in every "
                              f"episode; {len(missing)} have none, e.g. {missing[0]!r}; move "
-                             "them to another dataset or train with --set context=false")
+                             "them to another dataset or train with --set net.context=false")
 
     @property
     def needs_context(self) -> bool:
