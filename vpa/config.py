@@ -316,6 +316,18 @@ def first_difference(a: Any, b: Any, where: str = "") -> str | None:
     return None if a == b else (where or "(the whole config)")
 
 
+def describe_difference(old: Mapping[str, Any], new: Mapping[str, Any],
+                        skip: Iterable[str] = ()) -> str | None:
+    """``key: OLD there, NEW now`` for the first dotted key at which two ``to_dict()`` trees
+    differ, top-level keys in ``skip`` left out; None when they agree."""
+    left = set(skip)
+    differ = first_difference({k: v for k, v in old.items() if k not in left},
+                              {k: v for k, v in new.items() if k not in left})
+    if differ is None:
+        return None
+    return f"{differ}: {value_at(old, differ)!r} there, {value_at(new, differ)!r} now"
+
+
 def value_at(tree: Any, dotted: str) -> Any:
     """The value at a dotted key of a ``to_dict()`` tree (None where there is none)."""
     for part in dotted.split("."):

@@ -106,7 +106,7 @@ def test_resume_refuses_other_config_or_data(block_wall: Path, tmp_path: Path) -
     run = tmp_path / "run"
     train(debug_config("vae", data, run, epochs=1), progress=False)
     with pytest.raises(TrainError,
-                       match=r"different config \(lr differs: 0.0002 there, 0.001 now\)"):
+                       match=r"different config \(lr: 0.0002 there, 0.001 now\)"):
         train(debug_config("vae", data, run, epochs=2, lr=1e-3), progress=False)
     # a run begun before a config field existed (cigan_images) resumes with its default
     saved = json.loads((run / "config.json").read_text())

@@ -38,7 +38,7 @@ from typing import Any
 from vpa.act.config import ActConfig
 from vpa.act.task import Task
 from vpa.baselines.batch_rl import method_slug
-from vpa.config import first_difference, torch_device, value_at
+from vpa.config import describe_difference, torch_device
 from vpa.errors import SpecError, VpaError
 from vpa.evaluate.config import DEFAULT_METHODS as DEFAULT_METHODS  # re-exported
 from vpa.evaluate.config import EvalConfig as EvalConfig  # re-exported
@@ -152,14 +152,11 @@ def _check_resume(out: Path, cfg: EvalConfig) -> None:
         return
     old, mine = saved.to_dict(), cfg.to_dict()
     skip = {k for k in mine if k in _RESUMABLE or (k in _ADDABLE and not old.get(k))}
-    differ = first_difference({k: v for k, v in old.items() if k not in skip},
-                              {k: v for k, v in mine.items() if k not in skip})
+    differ = describe_difference(old, mine, skip)
     if differ is not None:
-        there, now = value_at(old, differ), value_at(mine, differ)
-        raise SpecError(f"{out} holds an evaluation with another config ({differ}: "
-                        f"{there!r} there, {now!r} now); resume with "
-                        "the same settings (methods and --tasks may change) or choose another "
-                        "--out")
+        raise SpecError(f"{out} holds an evaluation with another config ({differ}); resume "
+                        "with the same settings (methods and --tasks may change) or choose "
+                        "another --out")
 
 
 def _write_config(out: Path, cfg: EvalConfig, suite: Suite) -> None:

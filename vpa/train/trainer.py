@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from vpa import __version__
-from vpa.config import Config, first_difference, value_at
+from vpa.config import Config, describe_difference
 from vpa.errors import RunMismatchError, SpecError, TrainError, VpaError
 from vpa.train import artifacts, checkpoint
 from vpa.train.batches import TrainData, load_train_data
@@ -85,13 +85,10 @@ def _check_resume(run: Path, cfg: TrainConfig) -> None:
     # With a model.json the model's resolved config is compared instead (_check_same_model):
     # the same model may be asked for with other settings once a preset's defaults change.
     exempt = RESUMABLE_CHANGES + (("net",) if (run / "model.json").is_file() else ())
-    differ = first_difference({k: v for k, v in saved.items() if k not in exempt},
-                              {k: v for k, v in mine.items() if k not in exempt})
+    differ = describe_difference(saved, mine, exempt)
     if differ is not None:
-        there, now = value_at(saved, differ), value_at(mine, differ)
-        raise RunMismatchError(f"{run} is a run with a different config ({differ} differs: "
-                               f"{there!r} there, {now!r} now); "
-                               "resume with the same settings or choose another --out")
+        raise RunMismatchError(f"{run} is a run with a different config ({differ}); resume "
+                               "with the same settings or choose another --out")
 
 
 def _check_same_data(run: Path, data: TrainData) -> None:
