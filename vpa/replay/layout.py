@@ -10,7 +10,8 @@ from __future__ import annotations
 from typing import Final
 
 APPLICATION_ID: Final = "vpa"
-DEFAULT_MAX_TABS: Final = 16  # episodes with a tab of their own in the layout
+DEFAULT_MAX_TABS: Final = 16  # tasks / episodes with a tab of their own in the layout
+OVERVIEW_MAX: Final = 12  # a dataset's overview tab shows the first 12 episodes side by side
 
 # --- timelines --------------------------------------------------------------------------------
 TIMELINE_STEP: Final = "step"  # the episode's own step: executions and episodes align on it
@@ -24,12 +25,18 @@ OBS_IMAGE: Final = "observation/image"  # EncodedImage: the observed frames
 OBS_ACTION: Final = "observation/action"  # Arrows2D in image pixels: the action at that frame
 CONTEXT_IMAGE: Final = "context/image"  # EncodedImage: obstacles alone
 GOAL_IMAGE: Final = "goal/image"  # EncodedImage (executions)
-PLAN_IMAGE: Final = "plan/image"  # EncodedImage: the imagined frame for that step (executions)
+PLAN_IMAGE: Final = "plan/image"  # EncodedImage: the waypoint tracked at that step (executions)
+PLAN_STRIP: Final = "plan/strip"  # EncodedImage: every waypoint of the plan in force, in a row
+PLAN_STRIP_TRACKED: Final = "plan/strip/tracked"  # Boxes2D: the tracked one, boxed on the strip
 TRACKER_IMAGE: Final = "tracker/image"  # EncodedImage: what the tracker saw (executions)
 PLAN_TRACK: Final = "plan/track"  # Scalars plan/track/{plan,waypoint}: what is being tracked
-PLAN_SCORE: Final = "plan/score"  # Scalars plan/score/<name>: scores of adopted plans
-PLAN_CANDIDATES: Final = "plan/candidates"  # Scalars plan/candidates/<name>: the others
+PLAN_WAYPOINT: Final = "plan/track/waypoint"  # Scalars: index of the tracked waypoint
+PLAN_ID: Final = "plan/track/plan"  # Scalars: id of the plan in force
+PLAN_SCORES: Final = "plan/scores"  # TextDocument: the candidates' scores, chosen one marked
 DISTANCE: Final = "distance"  # Scalars: distance to goal (``distance`` events)
+STATUS: Final = "status"  # TextDocument per step: step, waypoint, distance; then the outcome
+OUTCOME: Final = "outcome"  # TextLog at the last step: success or not, final distance, reason
+FINAL_DISTANCE: Final = "outcome/final_distance"  # Scalars: the final distance, at the last step
 STATE: Final = "state"  # Scalars state/<name>: one series per state column
 ACTION: Final = "action"  # Scalars action/<name>: one series per action column
 EVENTS: Final = "events"  # TextLog

@@ -103,6 +103,20 @@ class ColumnSender:
         self._send(entity, steps, log_times_ns,
                    rr.TextLog.columns(text=list(texts), level=list(levels)))
 
+    def documents(self, entity: str, steps: np.ndarray, log_times_ns: np.ndarray,
+                  texts: Sequence[str]) -> None:
+        """One markdown document per step (each replaces the one before in the view)."""
+        self._send(entity, steps, log_times_ns,
+                   rr.TextDocument.columns(text=list(texts),
+                                           media_type=[rr.MediaType.MARKDOWN] * len(texts)))
+
+    def boxes(self, entity: str, steps: np.ndarray, log_times_ns: np.ndarray,
+              centers: np.ndarray, half_sizes: np.ndarray, labels: Sequence[str]) -> None:
+        """One 2-D box per step, in image pixels."""
+        self._send(entity, steps, log_times_ns,
+                   rr.Boxes2D.columns(centers=centers, half_sizes=half_sizes,
+                                      labels=list(labels)))
+
     def static(self, entity: str, archetype: Any) -> None:
         """Static data (shown on every timeline)."""
         try:
