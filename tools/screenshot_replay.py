@@ -40,7 +40,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import rerun.blueprint as rrb
+import pyarrow.compute as pc
+import rerun as rr
+from rerun.chunk import Chunk, RrdReader
 
 from vpa.replay.blueprint import Focus, make_blueprint
 from vpa.replay.index import read_index
@@ -146,44 +148,69 @@ async def _capture(devtools_port: int, url: str, width: int, height: int, out: P
         await call("Page.navigate", url=url)
         t0 = time.monotonic()
         await asyncio.sleep(settle_s)
-        previous = b""
+        # Done when the page has not changed for `stable` captures in a row: SwiftShader
+        # draws slowly and the data streams in after the layout, so one repeat is not enough.
+        previous, same, stable = b"", 0, 3
         while True:
             shot = base64.b64decode((await call("Page.captureScreenshot", format="png"))["data"])
             waited = time.monotonic() - t0
-            if shot == previous or waited > timeout_s:
+            same = same + 1 if shot == previous else 0
+            if same >= stable - 1 or waited > timeout_s:
                 out.write_bytes(shot)
                 return waited
             previous = shot
-            await asyncio.sleep(8.0)
+            await asyncio.sleep(10.0)
+
+
+def focused_copy(rrd: Path, out: Path, focus: Focus, step: int) -> None:
+    """``rrd`` up to ``step``, with a layout that opens on ``focus``.
+
+    The viewer opens a recording at its last step and its blueprint has no field for the time
+    cursor, so the copy leaves out every row after ``step``: the views show that step, as
+    they do while a run is at it (the plots end there).
+    """
+    index = read_index(rrd)
+    reader = RrdReader(rrd)
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=index.recording_id)
+    rec.save(out)
+    for store in reader.recordings():
+        for chunk in reader.stream(store=store):
+            if chunk.is_static or TIMELINE_STEP not in chunk.timeline_names:
+                rec.send_chunks(chunk)
+                continue
+            batch = chunk.to_record_batch()
+            keep = pc.less_equal(batch.column(TIMELINE_STEP), step)
+            if pc.any(keep).as_py():
+                rec.send_chunks(Chunk.from_record_batch(batch.filter(keep)))
+    rec.send_blueprint(make_blueprint(index.episodes, index.max_tabs, focus=focus),
+                       make_active=True, make_default=True)
+    rec.flush()
+    rec.disconnect()
 
 
 def take(rrd: Path, shot: Shot, out_dir: Path, work: Path, size: tuple[int, int],
          timeout_s: float) -> Path:
     """Serve ``rrd`` (with the shot's blueprint), load it in Chromium, save the PNG."""
-    sources = [str(rrd)]
+    source = rrd
     if shot.focus is not None:
-        index = read_index(rrd)
-        blueprint: rrb.Blueprint = make_blueprint(index.episodes, index.max_tabs,
-                                                  focus=shot.focus)
-        rbl = work / f"{shot.name}.rbl"
-        blueprint.save(APPLICATION_ID, rbl)
-        sources.append(str(rbl))
+        source = work / f"{shot.name}.rrd"
+        focused_copy(rrd, source, shot.focus, shot.step)
     web, grpc, devtools = free_port(), free_port(), free_port()
     serve = [*rerun_cli(), "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc),
-             "--web-viewer-port", str(web), "--memory-limit", "2GB", *sources]
+             "--web-viewer-port", str(web), "--memory-limit", "2GB", str(source)]
     profile = Path(tempfile.mkdtemp(prefix="chromium-", dir=work))
     browser = [chromium_binary(), *CHROMIUM_FLAGS, f"--user-data-dir={profile}",
                f"--remote-debugging-port={devtools}", "--remote-debugging-address=127.0.0.1",
                f"--window-size={size[0]},{size[1]}", "about:blank"]
     data = urllib.parse.quote(f"rerun+http://127.0.0.1:{grpc}/proxy", safe="")
-    url = f"http://127.0.0.1:{web}/?url={data}#when={TIMELINE_STEP}@{shot.step}"
+    url = f"http://127.0.0.1:{web}/?url={data}" + os.environ.get("SHOT_FRAGMENT", "")
     target = out_dir / f"{shot.name}.png"
     with process(serve, work / f"{shot.name}.rerun.log"), \
             process(browser, work / f"{shot.name}.chromium.log"):
         wait_http(f"http://127.0.0.1:{web}/", 60)
         wait_http(f"http://127.0.0.1:{devtools}/json/version", 60)
         waited = asyncio.run(_capture(devtools, url, size[0], size[1], target, timeout_s,
-                                      settle_s=30.0))
+                                      settle_s=45.0))
     print(f"{target}: {waited:.0f} s", flush=True)
     return target
 
@@ -196,7 +223,7 @@ def plan_shots(rrd: Path) -> list[Shot]:
         first = index.episodes[0]
         last = max(first.last_step, 1)
         return [Shot("opening", None, 0), Shot(f"opening-step-{last}", None, last),
-                Shot(f"episode-{first.short_id}", Focus(episode=first.root), last // 2)]
+                Shot(f"episode-{first.episode_id}", Focus(episode=first.root), last // 2)]
     task = executions[0].task
     longest = max(ep.last_step for ep in executions if ep.task == task)
     early, late = max(1, longest // 4), longest
@@ -204,7 +231,7 @@ def plan_shots(rrd: Path) -> list[Shot]:
     return [Shot("opening", None, 0),
             Shot(f"task-{task}-step-{early}", Focus(task=task), early),
             Shot(f"task-{task}-step-{late}", Focus(task=task), late),
-            Shot(f"detail-{task}-{detail.slug}", Focus(episode=detail.root),
+            Shot(f"detail-{detail.episode_id}", Focus(episode=detail.root),
                  max(1, detail.last_step // 2))]
 
 

@@ -19,8 +19,8 @@ def test_json_result_describes_the_saved_file(tmp_path: Path, rrd_out: Path,
     out = json.loads(capsys.readouterr().out)
     assert rc == 0
     assert out["output"] == str(rrd_out) and out["timelines"] == ["step", "log_time"]
-    # plan 0 until step 4, then plan 1's six waypoints
-    assert out["frames"] == 5 and out["episodes"][0]["plan_frames"] == 4 + 6
+    # the waypoint tracked at each step with an action (0..3): plan 0's waypoints 1..4
+    assert out["frames"] == 5 and out["episodes"][0]["plan_frames"] == 4
     assert out["episodes"][0]["root"] == "/episodes/execution/exec-0"
     rrd = read_rrd(rrd_out)
     assert rrd.recording_id == out["recording_id"]
@@ -73,7 +73,7 @@ def test_spawn_streams_to_the_viewer(tmp_path: Path, monkeypatch: pytest.MonkeyP
     assert rc == 0 and out["output"] is None and out["spawned"] is True
     rrd = read_rrd(forced)
     assert rrd.rows("/episodes/execution/exec-0/observation/image") == 4
-    assert any(v.name == "imagined plan" for v in rrd.views)
+    assert any(v.name == "tracked waypoint" for v in rrd.views)
 
 
 def test_spawn_with_save_opens_the_finished_file(tmp_path: Path, rrd_out: Path,

@@ -41,7 +41,7 @@ def test_dataset_folder_replays_every_stream_in_name_order(tmp_dataset: Path, ma
         assert rrd.rows(f"/episodes/{stream}/{eid}/observation/image") == n
         assert path.exists()
     tabs = set(rrd.containers)
-    assert {"labelled · a", "observation · b", "execution · c"} <= tabs
+    assert {"a", "b", "c", "overview"} <= tabs  # short names: the episode ids
     # Every view looks at data that is there.
     for view in rrd.views:
         assert any(e == view.origin or e.startswith(view.origin + "/") for e in rrd.entities), view
@@ -65,11 +65,13 @@ def test_max_tabs_keeps_every_episode_in_the_recording(tmp_dataset: Path, make_e
     seen: list[str] = []
     result = replay(ReplayConfig(paths=(tmp_dataset,), save=rrd_out, max_tabs=2),
                     on_warning=seen.append)
-    assert result.tabs == 2 and len(result.episodes) == 3
-    assert any("tabs for 2 of 3 episodes" in w for w in seen)
+    # two tabs: the overview (the observations side by side) and the first episode's own
+    assert result.tabs == 1 and len(result.episodes) == 3
+    assert any("shows 1 of 3 episodes" in w for w in seen)
     rrd = read_rrd(rrd_out)
     assert all(rrd.rows(f"/episodes/observation/o{i}/observation/image") == 2 for i in range(3))
-    assert "observation · o2" not in rrd.containers
+    assert rrd.containers.count("overview") == 1
+    assert "o0" in rrd.containers and "o1" not in rrd.containers
 
 
 @pytest.mark.parametrize(("make", "message"), [

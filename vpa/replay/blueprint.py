@@ -1,136 +1,308 @@
-"""The layout a replay opens with, so that nothing needs arranging by hand.
+"""The layout a replay opens with: readable at a glance, nothing to arrange by hand.
 
-- one tab per episode: observation (with the action arrows) and context on the left; state
-  and action plots, the event log and the facts on the right;
-- one tab per execution: executed frame | imagined plan frame | goal in a row, then distance to
-  goal with the plan being tracked, plan scores, state, events and facts;
-- with two or more executions, a first ``compare executions`` tab: one row of executed | plan
-  | goal per execution and shared plots (distance, plan score) and log over all of them, on
-  the same ``step`` timeline.
+Executions (``vpa eval``, ``vpa demo``, ``vpa act``) are grouped by task, one top-level tab per
+task (``task 000``), so stepping through tasks is one click each and the first task is where
+the viewer opens. Inside a task's tab:
 
-The time panel starts on the ``step`` timeline. Past ``max_tabs`` episodes the rest are in the
-recording (and its entity tree) but get no tab of their own, which keeps the viewer quick.
+- ``all methods`` (opened first): the goal once, then one column per method: the executed
+  frame, the waypoint it is tracking at that step, and a status line (step, waypoint, distance;
+  the outcome from the last step on). Below: distance to goal and tracked waypoint of every
+  method on the same ``step`` axis (one colour per method, the same in every task; a dot marks
+  each end), and the outcome log.
+- one tab per method (one click away): executed | as the tracker saw it | tracked waypoint |
+  goal, the plan's waypoints in a strip with the tracked one boxed, then the plots and a tab
+  group with the plan-score table, events, facts and state.
+
+A plan under review (``vpa replay plan.mcap``: no actions) gets a tab of its own: start |
+waypoint (step *i* shows waypoint *i*) | goal, the strip of all waypoints, the score table.
+
+A dataset (``vpa replay DIR``): an ``overview`` tab with the observations of the first
+episodes side by side on the shared ``step`` timeline, then one tab per episode: observation
+(with the action arrows) and context, state and action plots, events and facts. Tab titles
+drop the prefix the dataset's episode ids share.
+
+The side panels start collapsed and the time panel starts on the ``step`` timeline. Past
+``max_tabs`` tasks (or episodes) the rest are in the recording and its entity tree but get no
+tab, which keeps the viewer quick.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
+import rerun as rr
 import rerun.blueprint as rrb
 
 from vpa.replay import layout as L
 from vpa.replay.episodes import EpisodeSummary
-from vpa.replay.layout import DEFAULT_MAX_TABS
+from vpa.replay.layout import DEFAULT_MAX_TABS, OVERVIEW_MAX
+
+COMPARE_TAB = "all methods"
 
 
-def tab_name(ep: EpisodeSummary) -> str:
-    """``<stream> · <id>``: the stream is visible at a glance."""
-    return f"{ep.stream} · {ep.episode_id}"
+@dataclass(frozen=True)
+class Focus:
+    """Which tab the layout opens on (default: the first task's ``all methods``).
+
+    Attributes:
+        task: a task id: that task's ``all methods`` view.
+        episode: an episode's entity root: that episode's own tab.
+    """
+
+    task: str = ""
+    episode: str = ""
 
 
-def _image(ep: EpisodeSummary, part: str, name: str) -> rrb.Spatial2DView:
+def short_ids(ids: Sequence[str]) -> dict[str, str]:
+    """Episode ids without the prefix (up to a ``-``/``_``) they all share."""
+    if len(ids) < 2:
+        return {i: i for i in ids}
+    common = ids[0]
+    for i in ids[1:]:
+        while not i.startswith(common):
+            common = common[:-1]
+    cut = max(common.rfind("-"), common.rfind("_")) + 1
+    short = {i: i[cut:] or i for i in ids}
+    return short if len(set(short.values())) == len(short) else {i: i for i in ids}
+
+
+def _view(ep: EpisodeSummary, part: str, name: str, labels: bool = True) -> rrb.Spatial2DView:
     # The observation view's origin is observation/ so that the action arrows are in it; the
-    # plan view is the image alone (plan/ also holds the tracking and score series).
-    origin = f"{ep.root}/{part}" if part == L.PLAN_IMAGE else f"{ep.root}/{part.split('/')[0]}"
-    return rrb.Spatial2DView(origin=origin, name=name)
+    # plan and strip views hold their image alone (the strip's tracked box is below it).
+    if part == L.OBS_IMAGE:
+        arrows = f"{ep.root}/{L.OBS_ACTION}"
+        hide = {arrows: rr.Arrows2D.from_fields(show_labels=False).visualizer()}
+        return rrb.Spatial2DView(origin=f"{ep.root}/observation", name=name,
+                                 overrides=None if labels or not ep.has(L.OBS_ACTION) else hide)
+    if part == L.PLAN_STRIP:
+        return rrb.Spatial2DView(origin=f"{ep.root}/{part}", name=name)
+    return rrb.Spatial2DView(origin=f"{ep.root}/{part}", contents="$origin", name=name)
 
 
-def _notes(ep: EpisodeSummary) -> rrb.Tabs:
-    views: list[rrb.View] = []
+def _plot(name: str, entities: Sequence[str], corner: str = "LeftTop") -> rrb.TimeSeriesView:
+    # Legend corners where the lines are not: distances fall, waypoint indices rise.
+    return rrb.TimeSeriesView(origin="/", contents=[f"+ {e}" for e in entities], name=name,
+                              plot_legend=rrb.PlotLegend(corner=corner))
+
+
+def _notes(ep: EpisodeSummary, first: Sequence[rrb.View] = ()) -> rrb.Tabs:
+    views: list[rrb.View] = list(first)
     if ep.has(L.EVENTS):
         views.append(rrb.TextLogView(origin=f"{ep.root}/{L.EVENTS}", name="events"))
     views.append(rrb.TextDocumentView(origin=f"{ep.root}/{L.INFO}", name="facts"))
-    return rrb.Tabs(*views)
-
-
-def episode_tab(ep: EpisodeSummary) -> rrb.Container:
-    """The tab of a labelled or observation episode."""
-    left: list[rrb.View] = [_image(ep, L.OBS_IMAGE, "observation")]
-    if ep.has(L.CONTEXT_IMAGE):
-        left.append(_image(ep, L.CONTEXT_IMAGE, "context"))
-    right: list[rrb.View | rrb.Container] = []
     if ep.has(L.STATE):
-        right.append(rrb.TimeSeriesView(origin=f"{ep.root}/{L.STATE}", name="state"))
+        views.append(rrb.TimeSeriesView(origin=f"{ep.root}/{L.STATE}", name="state"))
+    if ep.has(L.ACTION):
+        views.append(rrb.TimeSeriesView(origin=f"{ep.root}/{L.ACTION}", name="action"))
+    return rrb.Tabs(*views, name="notes")
+
+
+def episode_tab(ep: EpisodeSummary, name: str) -> rrb.Container:
+    """The tab of a labelled or observation episode."""
+    left: list[rrb.View] = [_view(ep, L.OBS_IMAGE, f"{name} · observation")]
+    if ep.has(L.CONTEXT_IMAGE):
+        left.append(_view(ep, L.CONTEXT_IMAGE, "context"))
+    right: list[rrb.View | rrb.Container] = []
     if ep.has(L.ACTION):
         right.append(rrb.TimeSeriesView(origin=f"{ep.root}/{L.ACTION}", name="action"))
-    right.append(_notes(ep))
-    return rrb.Horizontal(rrb.Vertical(*left), rrb.Vertical(*right), column_shares=[2, 3],
-                          name=tab_name(ep))
-
-
-def _execution_row(ep: EpisodeSummary, titled: bool) -> rrb.Horizontal:
-    prefix = f"{ep.episode_id}: " if titled else ""
-    views: list[rrb.View] = [_image(ep, L.OBS_IMAGE, f"{prefix}executed")]
-    if ep.has(L.TRACKER_IMAGE):
-        views.append(_image(ep, L.TRACKER_IMAGE, f"{prefix}as the tracker saw it"))
-    if ep.has(L.PLAN_IMAGE):
-        views.append(_image(ep, L.PLAN_IMAGE, f"{prefix}imagined plan"))
-    if ep.has(L.GOAL_IMAGE):
-        views.append(_image(ep, L.GOAL_IMAGE, f"{prefix}goal"))
-    return rrb.Horizontal(*views, name=ep.episode_id)
-
-
-def execution_tab(ep: EpisodeSummary) -> rrb.Container:
-    """The tab of one execution: executed | plan | goal, then its plots."""
-    plots: list[rrb.View | rrb.Container] = []
-    track = [f"+ {ep.root}/{L.DISTANCE}", f"+ {ep.root}/{L.PLAN_TRACK}/**"]
-    if ep.has(L.DISTANCE) or ep.has(L.PLAN_TRACK):
-        plots.append(rrb.TimeSeriesView(origin=ep.root, contents=track,
-                                        name="distance to goal · plan tracked"))
-    if ep.has(L.PLAN_SCORE) or ep.has(L.PLAN_CANDIDATES):
-        plots.append(rrb.TimeSeriesView(
-            origin=ep.root, contents=[f"+ {ep.root}/{L.PLAN_SCORE}/**",
-                                      f"+ {ep.root}/{L.PLAN_CANDIDATES}/**"],
-            name="plan score"))
     if ep.has(L.STATE):
-        plots.append(rrb.TimeSeriesView(origin=f"{ep.root}/{L.STATE}", name="state"))
-    plots.append(_notes(ep))
-    return rrb.Vertical(_execution_row(ep, titled=False), rrb.Horizontal(*plots),
-                        row_shares=[3, 2], name=tab_name(ep))
+        right.append(rrb.TimeSeriesView(origin=f"{ep.root}/{L.STATE}", name="state"))
+    notes: list[rrb.View] = []
+    if ep.has(L.EVENTS):
+        notes.append(rrb.TextLogView(origin=f"{ep.root}/{L.EVENTS}", name="events"))
+    notes.append(rrb.TextDocumentView(origin=f"{ep.root}/{L.INFO}", name="facts"))
+    right.append(rrb.Tabs(*notes))
+    return rrb.Horizontal(rrb.Vertical(*left, row_shares=[3, 2][: len(left)]),
+                          rrb.Vertical(*right), column_shares=[3, 2], name=name)
+
+
+def overview_tab(episodes: Sequence[EpisodeSummary], names: dict[str, str]) -> rrb.Container:
+    """The observations of up to :data:`OVERVIEW_MAX` episodes side by side."""
+    shown = list(episodes[:OVERVIEW_MAX])
+    columns = 4 if len(shown) > 6 else 3 if len(shown) > 4 else min(len(shown), 2)
+    views = [_view(ep, L.OBS_IMAGE, names[ep.episode_id], labels=False) for ep in shown]
+    return rrb.Grid(*views, grid_columns=columns, name="overview")
+
+
+def _status(ep: EpisodeSummary, name: str = "status") -> rrb.TextDocumentView:
+    return rrb.TextDocumentView(origin=f"{ep.root}/{L.STATUS}", name=name)
+
+
+def execution_tab(ep: EpisodeSummary, name: str) -> rrb.Container:
+    """One execution: executed | tracker | tracked waypoint | goal, the strip, the plots."""
+    frames: list[rrb.View] = [_view(ep, L.OBS_IMAGE, "executed")]
+    if ep.has(L.TRACKER_IMAGE):
+        frames.append(_view(ep, L.TRACKER_IMAGE, "as the tracker saw it"))
+    if ep.has(L.PLAN_IMAGE):
+        frames.append(_view(ep, L.PLAN_IMAGE, "tracked waypoint"))
+    if ep.has(L.GOAL_IMAGE):
+        frames.append(_view(ep, L.GOAL_IMAGE, "goal"))
+    rows: list[rrb.View | rrb.Container] = [rrb.Horizontal(*frames)]
+    shares = [5.0]
+    if ep.has(L.PLAN_STRIP):
+        rows.append(rrb.Horizontal(_view(ep, L.PLAN_STRIP, "plan: every waypoint, the tracked "
+                                                           "one boxed"), _status(ep),
+                                   column_shares=[3, 1]))
+        shares.append(2.0)
+    else:
+        rows.append(_status(ep))
+        shares.append(0.6)
+    plots: list[rrb.View | rrb.Container] = []
+    if ep.has(L.DISTANCE):
+        plots.append(_plot("distance to goal", [f"{ep.root}/{L.DISTANCE}",
+                                                f"{ep.root}/{L.FINAL_DISTANCE}"], "RightTop"))
+    if ep.has(L.PLAN_WAYPOINT):
+        plots.append(_plot("tracked waypoint (index)", [f"{ep.root}/{L.PLAN_WAYPOINT}"]))
+    scores = ([rrb.TextDocumentView(origin=f"{ep.root}/{L.PLAN_SCORES}", name="plan scores")]
+              if ep.has(L.PLAN_SCORES) else [])
+    plots.append(_notes(ep, scores))
+    rows.append(rrb.Horizontal(*plots))
+    shares.append(3.0)
+    return rrb.Vertical(*rows, row_shares=shares, name=name)
+
+
+def plan_tab(ep: EpisodeSummary, name: str) -> rrb.Container:
+    """A plan under review: start | waypoint | goal, every waypoint in a strip, its scores."""
+    frames = [_view(ep, L.OBS_IMAGE, "start"), _view(ep, L.PLAN_IMAGE, "waypoint (step = index)")]
+    if ep.has(L.GOAL_IMAGE):
+        frames.append(_view(ep, L.GOAL_IMAGE, "goal"))
+    rows: list[rrb.View | rrb.Container] = [rrb.Horizontal(*frames)]
+    if ep.has(L.PLAN_STRIP):
+        rows.append(_view(ep, L.PLAN_STRIP, "plan: every waypoint"))
+    below: list[rrb.View | rrb.Container] = [_status(ep)]
+    if ep.has(L.PLAN_SCORES):
+        below.insert(0, rrb.TextDocumentView(origin=f"{ep.root}/{L.PLAN_SCORES}",
+                                             name="plan scores"))
+    rows.append(rrb.Horizontal(*below, _notes(ep), column_shares=[2, 1, 1][: len(below) + 1]))
+    return rrb.Vertical(*rows, row_shares=[4, 2, 2][: len(rows)], name=name)
 
 
 def compare_tab(executions: Sequence[EpisodeSummary]) -> rrb.Container:
-    """Several executions on the same ``step`` timeline: rows of frames, shared plots."""
-    rows = [_execution_row(ep, titled=True) for ep in executions]
-    origin = f"{L.ROOT}/{executions[0].stream}"
-    shared: list[rrb.View] = [
-        rrb.TimeSeriesView(origin=origin, contents=[f"+ {ep.root}/{L.DISTANCE}"
-                                                    for ep in executions],
-                           name="distance to goal"),
-        rrb.TimeSeriesView(origin=origin, contents=[f"+ {ep.root}/{L.PLAN_SCORE}/**"
-                                                    for ep in executions],
-                           name="plan score"),
-        rrb.TextLogView(origin=origin, contents=[f"+ {ep.root}/{L.EVENTS}" for ep in executions],
-                        name="events"),
-    ]
-    return rrb.Vertical(rrb.Vertical(*rows), rrb.Horizontal(*shared),
-                        row_shares=[max(len(rows), 1) * 2, 2], name="compare executions")
+    """A task's executions side by side: goal once, a column per method, shared plots."""
+    first = executions[0]
+    left: list[rrb.View] = []
+    if first.has(L.GOAL_IMAGE):
+        left.append(_view(first, L.GOAL_IMAGE, "goal"))
+    if first.has(L.CONTEXT_IMAGE):
+        left.append(_view(first, L.CONTEXT_IMAGE, "context"))
+    columns: list[rrb.Container] = []
+    if left:
+        columns.append(rrb.Vertical(*left, row_shares=[4, 4][: len(left)]))
+    planned = any(ep.has(L.PLAN_IMAGE) for ep in executions)
+    for ep in executions:
+        # Arrows without their labels: a label is wider than a column.
+        cells: list[rrb.View] = [_view(ep, L.OBS_IMAGE, ep.label or ep.episode_id,
+                                       labels=False)]
+        shares = [4.0]
+        if ep.has(L.PLAN_IMAGE):
+            cells.append(_view(ep, L.PLAN_IMAGE, f"{ep.label} · tracked waypoint"))
+            shares.append(4.0)
+        cells.append(_status(ep, f"{ep.label} · status"))
+        shares.append(1.2 if ep.has(L.PLAN_IMAGE) or not planned else 5.2)
+        columns.append(rrb.Vertical(*cells, row_shares=shares))
+    plots: list[rrb.View] = [
+        _plot("distance to goal (dot: the end)",
+              [e for ep in executions for e in (f"{ep.root}/{L.DISTANCE}",
+                                                f"{ep.root}/{L.FINAL_DISTANCE}")],
+              "RightTop")]
+    if planned:
+        plots.append(_plot("tracked waypoint (index)",
+                           [f"{ep.root}/{L.PLAN_WAYPOINT}" for ep in executions
+                            if ep.has(L.PLAN_WAYPOINT)]))
+    plots.append(rrb.TextLogView(origin="/", contents=[f"+ {ep.root}/{L.OUTCOME}"
+                                                       for ep in executions],
+                                 name="outcomes"))
+    return rrb.Vertical(rrb.Horizontal(*columns), rrb.Horizontal(*plots),
+                        row_shares=[4, 1.3], name=COMPARE_TAB)
 
 
-def make_blueprint(episodes: Sequence[EpisodeSummary],
-                   max_tabs: int = DEFAULT_MAX_TABS) -> rrb.Blueprint:
+def task_groups(executions: Sequence[EpisodeSummary]) -> list[list[EpisodeSummary]]:
+    """Executions by task, tasks in order of first appearance (no task: one group each)."""
+    groups: dict[str, list[EpisodeSummary]] = {}
+    for ep in executions:
+        groups.setdefault(ep.task or f"\0{ep.root}", []).append(ep)
+    return list(groups.values())
+
+
+def _task_tab(group: Sequence[EpisodeSummary], focus: Focus | None) -> rrb.Container:
+    if len(group) == 1:
+        return execution_tab(group[0], group[0].title)
+    tabs = [compare_tab(group), *(execution_tab(ep, ep.label or ep.episode_id)
+                                  for ep in group)]
+    active = 0
+    if focus is not None and focus.episode:
+        active = next((k + 1 for k, ep in enumerate(group) if ep.root == focus.episode), 0)
+    name = f"task {group[0].short_task}" if group[0].task else group[0].title
+    return rrb.Tabs(*tabs, active_tab=active, name=name)
+
+
+@dataclass(frozen=True)
+class _Tabs:
+    """What gets a tab: task groups, plans under review, dataset episodes (within max_tabs)."""
+
+    groups: list[list[EpisodeSummary]]
+    reviews: list[EpisodeSummary]
+    others: list[EpisodeSummary]
+    overview: bool
+
+    @property
+    def shown(self) -> int:
+        return sum(len(g) for g in self.groups) + len(self.reviews) + len(self.others)
+
+
+def _tabs(episodes: Sequence[EpisodeSummary], max_tabs: int) -> _Tabs:
+    executions = [ep for ep in episodes if ep.is_execution and not ep.is_plan_review]
+    reviews = [ep for ep in episodes if ep.is_plan_review]
+    others = [ep for ep in episodes if not ep.is_execution]
+    groups = task_groups(executions)[:max_tabs]
+    reviews = reviews[: max(0, max_tabs - len(groups))]
+    room = max(0, max_tabs - len(groups) - len(reviews))
+    overview = len(others) > 1 and room > 1
+    return _Tabs(groups, reviews, others[: room - overview], overview)
+
+
+def make_blueprint(episodes: Sequence[EpisodeSummary], max_tabs: int = DEFAULT_MAX_TABS,
+                   focus: Focus | None = None) -> rrb.Blueprint:
     """The blueprint of a replay of ``episodes`` (in replay order).
 
     Args:
         episodes: what was sent.
-        max_tabs: at most this many episode tabs (and compared executions).
+        max_tabs: at most this many top-level tabs (tasks, plans, overview, episodes).
+        focus: the tab to open on (default: the first).
     """
-    executions = [ep for ep in episodes if ep.is_execution]
-    others = [ep for ep in episodes if not ep.is_execution]
+    plan = _tabs(episodes, max_tabs)
     tabs: list[rrb.Container] = []
-    if len(executions) > 1:
-        tabs.append(compare_tab(executions[:max_tabs]))
-    tabs += [execution_tab(ep) for ep in executions[:max_tabs]]
-    tabs += [episode_tab(ep) for ep in others[: max(0, max_tabs - len(executions))]]
+    roots: list[set[str]] = []  # the episodes of each tab, to find the focused one
+    for group in plan.groups:
+        tabs.append(_task_tab(group, focus))
+        roots.append({ep.root for ep in group})
+    names = short_ids([ep.episode_id for ep in plan.reviews])
+    for ep in plan.reviews:
+        tabs.append(plan_tab(ep, f"plan · {names[ep.episode_id]}"))
+        roots.append({ep.root})
+    others = [ep for ep in episodes if not ep.is_execution]
+    names = short_ids([ep.episode_id for ep in others])
+    if plan.overview:
+        tabs.append(overview_tab(others, names))
+        roots.append(set())
+    for ep in plan.others:
+        tabs.append(episode_tab(ep, names[ep.episode_id]))
+        roots.append({ep.root})
+    active = 0
+    if focus is not None:
+        group = next((g for g in plan.groups if g[0].task and g[0].task == focus.task), None)
+        wanted = group[0].root if group is not None else focus.episode
+        active = next((k for k, r in enumerate(roots) if wanted in r), 0)
     return rrb.Blueprint(
-        rrb.Tabs(*tabs, name="vpa replay"),
-        rrb.TimePanel(timeline=L.TIMELINE_STEP),
+        rrb.Tabs(*tabs, active_tab=active, name="vpa replay"),
+        rrb.TimePanel(timeline=L.TIMELINE_STEP, state="collapsed"),
+        rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
         auto_views=False,
     )
 
 
-def tab_count(n_episodes: int, n_executions: int, max_tabs: int = DEFAULT_MAX_TABS) -> int:
-    """How many episodes get a tab (the rest are only in the entity tree)."""
-    return min(n_executions, max_tabs) + min(n_episodes - n_executions,
-                                             max(0, max_tabs - n_executions))
+def tab_count(episodes: Sequence[EpisodeSummary], max_tabs: int = DEFAULT_MAX_TABS) -> int:
+    """How many episodes get a view of their own (the rest are only in the entity tree)."""
+    return _tabs(episodes, max_tabs).shown

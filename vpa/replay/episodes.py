@@ -315,7 +315,8 @@ class _Episode:
             self.sender.scalars(self.path(L.PLAN_ID), pf.steps, pf.log_times_ns, pf.plan_ids)
             on_plan = pf.waypoints >= 0  # -1: the goal, tracked once the plan is passed
             path = self.path(L.PLAN_WAYPOINT)
-            self.sender.static(path, rr.SeriesLines(names=name, colors=[colour], widths=2.0))
+            self.sender.static(path, rr.SeriesLines(names=name, colors=[colour], widths=2.0,
+                                                    interpolation_mode="StepAfter"))
             self.sender.scalars(path, pf.steps[on_plan], pf.log_times_ns[on_plan],
                                 pf.waypoints[on_plan])
             self.strips(pf)
@@ -405,7 +406,7 @@ class _Episode:
                 line = f"step {s} · no plan in force"
             else:
                 line = f"step {s} · acting toward the goal image (no plan)"
-            if s in distance_at:
+            if s in distance_at and line != outcome.text:
                 line += f" · distance {distance_at[s]:.3f}"
             steps.append(s)
             times.append(m.log_time_ns)

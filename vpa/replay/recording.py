@@ -39,6 +39,7 @@ from vpa.log.reader import EpisodeReader
 from vpa.replay import layout as L
 from vpa.replay.blueprint import DEFAULT_MAX_TABS, make_blueprint, tab_count
 from vpa.replay.episodes import EpisodeSummary, log_episode
+from vpa.replay.index import write_index
 from vpa.replay.sources import Source, find_sources
 
 RRD_SUFFIX = ".rrd"
@@ -211,6 +212,7 @@ def replay(cfg: ReplayConfig, *, on_warning: Callable[[str], None] | None = None
     save = Path(cfg.save) if cfg.save is not None else None
     tmp = save.with_name(f".{save.name}.{os.getpid()}.tmp") if save is not None else None
     summaries: list[EpisodeSummary] = []
+    colours: dict[str, tuple[int, int, int]] = {}
     tabs = 0
     try:
         _start(rec, tmp)
@@ -231,7 +233,7 @@ def replay(cfg: ReplayConfig, *, on_warning: Callable[[str], None] | None = None
                 continue
             seen[root] = str(source.path)
             try:
-                summary = log_episode(rec, reader, notes)
+                summary = log_episode(rec, reader, notes, colours)
             except LogReadError as exc:
                 if source.named:
                     raise ReplayError(f"{source.path}: {exc}") from exc
@@ -246,11 +248,12 @@ def replay(cfg: ReplayConfig, *, on_warning: Callable[[str], None] | None = None
                 warn(f"{n} more episode(s): {text}")
         if not summaries:
             raise ReplayError("nothing to replay: " + "; ".join(warnings))
-        n_exec = sum(ep.is_execution for ep in summaries)
-        tabs = tab_count(len(summaries), n_exec, cfg.max_tabs)
+        tabs = tab_count(summaries, cfg.max_tabs)
         if tabs < len(summaries):
-            warn(f"the layout has tabs for {tabs} of {len(summaries)} episodes; all are in "
-                 "the recording (entity tree /episodes); pick a few with --episodes")
+            warn(f"the layout shows {tabs} of {len(summaries)} episodes; all are in the "
+                 "recording (entity tree /episodes); pick a few with --episodes or raise "
+                 "--max-tabs")
+        write_index(rec, tuple(summaries), cfg.max_tabs)
         rec.send_blueprint(make_blueprint(summaries, cfg.max_tabs), make_active=True,
                            make_default=True)
         _finish(rec, spawned_live=save is None)
