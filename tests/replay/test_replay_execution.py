@@ -16,18 +16,18 @@ from vpa.replay import ReplayConfig, replay
 ROOT = "/episodes/execution/exec-0"
 
 
-def test_plan_is_shown_beside_the_frames_until_the_replan(tmp_path: Path,
-                                                         rrd_out: Path) -> None:
+def test_the_tracked_waypoint_is_shown_at_every_step_until_the_replan(tmp_path: Path,
+                                                                     rrd_out: Path) -> None:
     path, _ = write_execution(tmp_path, steps=10, replan_at=(0, 4), waypoints=6)
     result = replay(ReplayConfig(paths=(path,), save=rrd_out))
     rrd = read_rrd(rrd_out)
 
     plan = f"{ROOT}/plan/image"
-    # Plan 0 (made at 0) shows waypoints 0..3 at steps 0..3; plan 1 (made at 4) takes over.
-    assert rrd.steps(plan) == list(range(10))
-    assert rrd.steps(f"{ROOT}/observation/image") == list(range(10))
+    # Actions at steps 0..8: plan 0 (made at 0) tracks waypoints 1..4 at steps 0..3, plan 1
+    # (made at 4) waypoints 1..5 at steps 4..8; step 9, the last, has no action.
+    assert rrd.steps(plan) == list(range(9))
     assert rrd.timelines(plan) == rrd.timelines(f"{ROOT}/observation/image")
-    expect = [(0, i) for i in range(4)] + [(1, i) for i in range(6)]
+    expect = [(0, i) for i in range(1, 5)] + [(1, i) for i in range(1, 6)]
     assert rrd.scalars(f"{ROOT}/plan/track/plan") == [p for p, _ in expect]
     assert rrd.scalars(f"{ROOT}/plan/track/waypoint") == [i for _, i in expect]
     for step, blob in enumerate(rrd.column(plan, "EncodedImage:blob")):
@@ -45,16 +45,53 @@ def test_plan_is_shown_beside_the_frames_until_the_replan(tmp_path: Path,
     assert levels == ["WARN", "WARN", "INFO"]
     assert rrd.steps(f"{ROOT}/events") == [0, 4, 9]
 
-    # One score point per adopted plan, at its replan step; the rejected candidates apart.
-    assert rrd.steps(f"{ROOT}/plan/score/score") == [0, 4]
-    assert rrd.scalars(f"{ROOT}/plan/score/score") == [1.0, 2.0]
-    assert rrd.steps(f"{ROOT}/plan/candidates/score") == [0, 0, 4, 4]
-    assert rrd.scalars(f"{ROOT}/plan/candidates/score") == [5.0, 6.0, 5.0, 6.0]
+    # One score table per planning step: every candidate, the adopted plan marked.
+    tables = [t[0] for t in rrd.column(f"{ROOT}/plan/scores", "TextDocument:text")]
+    assert rrd.steps(f"{ROOT}/plan/scores") == [0, 4] and len(tables) == 2
+    assert "plan 0 chosen" in tables[0] and "| ▶ **0** | **1** |" in tables[0]
+    assert "| 100 | 5 |" in tables[0] and "| 101 | 6 |" in tables[0]
+    assert "| ▶ **1** | **2** |" in tables[1] and "| 110 | 5 |" in tables[1]
 
     ep = result.episodes[0]
     assert (ep.plans, ep.replans, ep.plan_frames, ep.distances, ep.scores) == (
-        (0, 1), 2, 10, 10, 6)
+        (0, 1), 2, 9, 10, 6)
+    assert ep.outcome == "unfinished" and ep.last_step == 9  # no 'done' event
     assert not ep.warnings
+
+
+def test_steps_per_waypoint_and_the_goal_after_the_plan(tmp_path: Path, rrd_out: Path) -> None:
+    # Two steps per waypoint, one plan of waypoints 0..3 made at 0: waypoint 1 at steps 0-1,
+    # 2 at 2-3, 3 at 4-5; from step 6 the plan is passed and the goal is what is tracked.
+    path, _ = write_execution(tmp_path, steps=9, replan_at=(0,), waypoints=4,
+                              steps_per_waypoint=2, done=True)
+    result = replay(ReplayConfig(paths=(path,), save=rrd_out))
+    rrd = read_rrd(rrd_out)
+    assert rrd.steps(f"{ROOT}/plan/image") == list(range(8))
+    assert rrd.steps(f"{ROOT}/plan/track/waypoint") == list(range(6))
+    assert rrd.scalars(f"{ROOT}/plan/track/waypoint") == [1, 1, 2, 2, 3, 3]
+    blobs = rrd.column(f"{ROOT}/plan/image", "EncodedImage:blob")
+    for step in (6, 7):
+        np.testing.assert_array_equal(decode_png(bytes(blobs[step][0]), 3), frame(999))
+    # Every waypoint in one strip from the plan's step; the tracked one boxed at each step.
+    assert rrd.steps(f"{ROOT}/plan/strip") == [0]
+    assert rrd.steps(f"{ROOT}/plan/strip/tracked") == list(range(6))
+    labels = [v[0] for v in rrd.column(f"{ROOT}/plan/strip/tracked", "Boxes2D:labels")]
+    assert labels == ["waypoint 1", "waypoint 1", "waypoint 2", "waypoint 2", "waypoint 3",
+                      "waypoint 3"]
+    # The end: an outcome line and the final distance at the last step; the status says so.
+    assert rrd.steps(f"{ROOT}/outcome") == [8]
+    (line,) = [t[0] for t in rrd.column(f"{ROOT}/outcome", "TextLog:text")]
+    assert "✔ success at step 8" in line and f"{distance_at(8):.3f}" in line
+    assert rrd.steps(f"{ROOT}/outcome/final_distance") == [8]
+    assert rrd.scalars(f"{ROOT}/outcome/final_distance") == pytest.approx([distance_at(8)])
+    status = [t[0] for t in rrd.column(f"{ROOT}/status", "TextDocument:text")]
+    assert rrd.steps(f"{ROOT}/status") == list(range(9))
+    assert status[0].startswith("step 0 · tracking waypoint 1 of 3 (plan 0)")
+    assert status[6].startswith("step 6 · plan passed: acting toward the goal image")
+    assert status[8].startswith("✔ success at step 8")
+    ep = result.episodes[0]
+    assert (ep.outcome, ep.reason, ep.last_step) == ("success", "success", 8)
+    assert ep.final_distance == pytest.approx(distance_at(8))
 
 
 def test_plan_images_logged_per_step_stay_at_their_steps(tmp_dataset: Path, make_episode,
@@ -87,11 +124,14 @@ def test_plan_images_without_latents_fall_back_to_image_order(tmp_path: Path,
     assert any("no matching /plan/latent" in w for w in result.episodes[0].warnings)
 
 
-def test_executions_are_compared_on_one_timeline(tmp_path: Path, rrd_out: Path) -> None:
+def test_executions_of_a_task_are_compared_on_one_timeline(tmp_path: Path,
+                                                          rrd_out: Path) -> None:
     folder = tmp_path / "runs"
     folder.mkdir()
-    write_execution(folder, "exec-a", steps=6, replan_at=(0, 3), seed=1)
-    write_execution(folder, "exec-b", steps=8, replan_at=(0,), seed=2)
+    write_execution(folder, "exec-a", steps=6, replan_at=(0, 3), seed=1, task="wall-007",
+                    method="vpa")
+    write_execution(folder, "exec-b", steps=8, replan_at=(0,), seed=2, task="wall-007",
+                    method="vpa+final")
     result = replay(ReplayConfig(paths=(folder,), save=rrd_out))
     rrd = read_rrd(rrd_out)
 
@@ -100,19 +140,22 @@ def test_executions_are_compared_on_one_timeline(tmp_path: Path, rrd_out: Path) 
         assert rrd.steps(f"{root}/observation/image") == list(range(n))
         assert rrd.steps(f"{root}/distance") == list(range(n))
         assert rrd.timelines(f"{root}/plan/image") == {"step", "log_time"}
-    # A plan imagines past the last executed step: its waypoints are shown there too.
-    assert rrd.scalars("/episodes/execution/exec-a/plan/track/plan") == [0] * 3 + [1] * 6
-    assert rrd.scalars("/episodes/execution/exec-b/plan/track/plan") == [0] * 6
+    assert rrd.scalars("/episodes/execution/exec-a/plan/track/plan") == [0] * 3 + [1] * 2
+    # exec-b's plan (waypoints 0..5) is passed at step 5: the goal is tracked at step 6.
+    assert rrd.scalars("/episodes/execution/exec-b/plan/track/plan") == [0] * 7
+    assert rrd.scalars("/episodes/execution/exec-b/plan/track/waypoint") == [1, 2, 3, 4, 5]
 
-    assert rrd.containers[:1] == ["vpa replay"] or "vpa replay" in rrd.containers
-    assert "compare executions" in rrd.containers
-    distance_views = [v for v in rrd.views if v.name == "distance to goal"]
+    assert "task 007" in rrd.containers and "all methods" in rrd.containers
+    distance_views = [v for v in rrd.views if v.name.startswith("distance to goal (")]
     assert len(distance_views) == 1
     assert sorted(distance_views[0].contents) == [
-        "+ /episodes/execution/exec-a/distance", "+ /episodes/execution/exec-b/distance"]
-    for eid in ("exec-a", "exec-b"):
+        f"+ /episodes/execution/{e}/{part}" for e in ("exec-a", "exec-b")
+        for part in ("distance", "outcome/final_distance")]
+    for eid, label in (("exec-a", "vpa"), ("exec-b", "vpa+final")):
         names = {v.name for v in rrd.views if v.origin.startswith(f"/episodes/execution/{eid}")}
-        assert {f"{eid}: executed", f"{eid}: imagined plan", f"{eid}: goal"} <= names
+        assert {label, f"{label} · tracked waypoint", f"{label} · status", "executed",
+                "tracked waypoint"} <= names
+    assert [ep.title for ep in result.episodes] == ["007 · vpa", "007 · vpa+final"]
     assert result.tabs == 2
 
 

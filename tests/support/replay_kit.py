@@ -8,6 +8,7 @@ shapes replay draws specially). Saved replays are read back with Rerun's own rea
 
 from __future__ import annotations
 
+import uuid
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -95,19 +96,32 @@ class ExecutionShape:
 
 def write_execution(folder: Path, episode_id: str = "exec-0", steps: int = 10,
                     replan_at: tuple[int, ...] = (0, 4), waypoints: int = 6,
-                    candidates: int = 2, seed: int = 0, tracker: bool = False
-                    ) -> tuple[Path, ExecutionShape]:
+                    candidates: int = 2, seed: int = 0, tracker: bool = False,
+                    task: str = "", method: str = "", done: bool = False,
+                    steps_per_waypoint: int | None = None) -> tuple[Path, ExecutionShape]:
     """An execution following the act-loop convention of :mod:`vpa.replay`.
 
     At each step of ``replan_at`` a plan (ids 0, 1, ...) is adopted: a ``replan`` event, its
     ``waypoints`` images and latents logged at once, and scores for it and for ``candidates``
     rejected plans (ids 100+). A ``distance`` event every step; the goal at step 0. With
     ``tracker``, what the tracker was given at each step (``/tracker/image``, frame 500 + t).
+    ``task``/``method``: the facts ``vpa eval`` writes (``extra.task.task_id``,
+    ``extra.evaluation.method``); ``done``: a final ``done`` event (success, the last
+    distance); ``steps_per_waypoint``: put in each ``replan`` event's detail.
     """
+    extra: dict[str, Any] = {}
+    if task:
+        extra["task"] = {"task_id": task}
+    if method:
+        extra["method"] = "vpa"
+        extra["evaluation"] = {"method": method, "candidate": -1}
+    detail: dict[str, Any] = ({} if steps_per_waypoint is None
+                              else {"steps_per_waypoint": steps_per_waypoint})
     facts = EpisodeFacts(
         episode_id=episode_id, stream=STREAM_EXECUTION, domain="block-wall", source="act",
         seed=seed, env_params={"table_size_m": 1.6}, action_names=("dx_m", "dy_m"),
-        state_names=("block_x_m", "block_y_m"), image_shape=(16, 16, 3), created_ns=T0_NS)
+        state_names=("block_x_m", "block_y_m"), image_shape=(16, 16, 3), created_ns=T0_NS,
+        extra=extra)
     plans: dict[int, int] = {}
     with EpisodeWriter(folder, facts) as ep:
         ep.image(0, frame(999, salt=seed), TOPIC_GOAL_IMAGE, log_time_ns=T0_NS)
@@ -116,7 +130,7 @@ def write_execution(folder: Path, episode_id: str = "exec-0", steps: int = 10,
             if t in replan_at:
                 plan = len(plans)
                 plans[plan] = t
-                ep.event(t, "replan", {"plan": plan}, log_time_ns=now)
+                ep.event(t, "replan", {"plan": plan, **detail}, log_time_ns=now)
                 for i in range(waypoints):
                     ep.image(t, frame(100 * (plan + 1) + i, salt=seed), TOPIC_PLAN_IMAGE,
                              log_time_ns=now)
@@ -131,8 +145,12 @@ def write_execution(folder: Path, episode_id: str = "exec-0", steps: int = 10,
             ep.event(t, "distance", {"distance": distance_at(t)}, log_time_ns=now)
             if t < steps - 1:
                 ep.action(t, [0.05, 0.0], log_time_ns=now)
-        ep.event(steps - 1, "success", {"distance": distance_at(steps - 1)},
-                 log_time_ns=T0_NS + (steps - 1) * STEP_NS)
+        end = T0_NS + (steps - 1) * STEP_NS
+        ep.event(steps - 1, "success", {"distance": distance_at(steps - 1)}, log_time_ns=end)
+        if done:
+            ep.event(steps - 1, "done", {"success": True, "final_distance": distance_at(steps - 1),
+                                         "steps": steps - 1, "reason": "success"},
+                     log_time_ns=end)
     return ep.path, ExecutionShape(steps, plans, waypoints, candidates)
 
 
@@ -155,6 +173,28 @@ class View:
 
 
 @dataclass
+class Container:
+    """One container of the saved blueprint (kind: Tabs, Horizontal, Vertical or Grid)."""
+
+    kind: str
+    name: str
+    contents: list[str]  # child paths: ``container/<id>`` or ``view/<id>``
+    col_shares: list[float]
+    row_shares: list[float]
+    active_tab: str
+    grid_columns: int
+
+
+@dataclass(frozen=True)
+class Placed:
+    """A view of the opening layout and its share of the window's width and height."""
+
+    view: View
+    width: float
+    height: float
+
+
+@dataclass
 class Rrd:
     """A saved replay as Rerun reads it: rows per entity and the blueprint's views."""
 
@@ -165,6 +205,37 @@ class Rrd:
     static: set[str]
     views: list[View]
     containers: list[str]  # display names of containers (tabs)
+    tree: dict[str, Container] = field(default_factory=dict)  # ``container/<id>`` → it
+    view_at: dict[str, View] = field(default_factory=dict)  # ``view/<id>`` → it
+    root: str = ""  # the viewport's root container
+
+    def opening(self) -> list[Placed]:
+        """The views the viewer shows when it opens (active tabs only), with their shares."""
+        out: list[Placed] = []
+
+        def walk(path: str, w: float, h: float) -> None:
+            if path in self.view_at:
+                out.append(Placed(self.view_at[path], w, h))
+                return
+            c = self.tree[path]
+            n = len(c.contents)
+            if c.kind == "Tabs":
+                if n:
+                    walk(c.active_tab or c.contents[0], w, h)
+                return
+            if c.kind == "Grid":
+                cols = c.grid_columns or n
+                rows = -(-n // cols)
+                for child in c.contents:
+                    walk(child, w / cols, h / rows)
+                return
+            shares = (c.col_shares if c.kind == "Horizontal" else c.row_shares) or [1.0] * n
+            for child, share in zip(c.contents, shares, strict=True):
+                part = share / sum(shares)
+                walk(child, w * part, h) if c.kind == "Horizontal" else walk(child, w, h * part)
+
+        walk(self.root, 1.0, 1.0)
+        return out
 
     @property
     def entities(self) -> set[str]:
@@ -221,21 +292,38 @@ def read_rrd(path: Path) -> Rrd:
     views: dict[str, View] = {}
     contents: dict[str, list[str]] = {}
     containers = []
+    tree: dict[str, Container] = {}
+    root = ""
+    kinds = {1: "Tabs", 2: "Horizontal", 3: "Vertical", 4: "Grid"}
     blueprints = reader.blueprints()
     assert len(blueprints) == 1, blueprints
     for chunk in reader.stream(store=blueprints[0]):
         b = chunk.to_record_batch()
         cols = {n: b.column(n).to_pylist()[-1] for n in b.schema.names
-                if n.startswith(("ViewBlueprint:", "ViewContents:", "ContainerBlueprint:"))}
+                if n.startswith(("ViewBlueprint:", "ViewContents:", "ContainerBlueprint:",
+                                 "ViewportBlueprint:"))}
+        key = chunk.entity_path.lstrip("/")
         if chunk.entity_path.endswith("/ViewContents"):
-            contents[chunk.entity_path.rsplit("/", 1)[0]] = cols["ViewContents:query"]
+            contents[key.rsplit("/", 1)[0]] = cols["ViewContents:query"]
         elif "ViewBlueprint:space_origin" in cols:
-            views[chunk.entity_path] = View(cols["ViewBlueprint:class_identifier"][0],
-                                            (cols.get("ViewBlueprint:display_name") or [""])[0],
-                                            cols["ViewBlueprint:space_origin"][0])
-        elif "ContainerBlueprint:display_name" in cols:
-            containers.append(cols["ContainerBlueprint:display_name"][0])
+            views[key] = View(cols["ViewBlueprint:class_identifier"][0],
+                              (cols.get("ViewBlueprint:display_name") or [""])[0],
+                              cols["ViewBlueprint:space_origin"][0])
+        elif "ContainerBlueprint:container_kind" in cols:
+            name = (cols.get("ContainerBlueprint:display_name") or [""])[0]
+            if name:
+                containers.append(name)
+            tree[key] = Container(
+                kinds[cols["ContainerBlueprint:container_kind"][0]], name,
+                list(cols.get("ContainerBlueprint:contents") or []),
+                list(cols.get("ContainerBlueprint:col_shares") or []),
+                list(cols.get("ContainerBlueprint:row_shares") or []),
+                (cols.get("ContainerBlueprint:active_tab") or [""])[0],
+                int((cols.get("ContainerBlueprint:grid_columns") or [0])[0]))
+        elif "ViewportBlueprint:root_container" in cols:
+            root_id = bytes(cols["ViewportBlueprint:root_container"][0])
+            root = f"container/{uuid.UUID(bytes=root_id)}"
     for key, view in views.items():
         view.contents = contents.get(key, [])
     return Rrd(path, recordings[0].application_id, recordings[0].recording_id, dict(batches),
-               static, list(views.values()), containers)
+               static, list(views.values()), containers, tree, views, root)

@@ -28,6 +28,7 @@ tab, which keeps the viewer quick.
 
 from __future__ import annotations
 
+import posixpath
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -82,7 +83,8 @@ def _view(ep: EpisodeSummary, part: str, name: str, labels: bool = True) -> rrb.
 
 def _plot(name: str, entities: Sequence[str], corner: str = "LeftTop") -> rrb.TimeSeriesView:
     # Legend corners where the lines are not: distances fall, waypoint indices rise.
-    return rrb.TimeSeriesView(origin="/", contents=[f"+ {e}" for e in entities], name=name,
+    origin = posixpath.commonpath(list(entities)) if entities else "/"
+    return rrb.TimeSeriesView(origin=origin, contents=[f"+ {e}" for e in entities], name=name,
                               plot_legend=rrb.PlotLegend(corner=corner))
 
 
@@ -187,8 +189,6 @@ def compare_tab(executions: Sequence[EpisodeSummary]) -> rrb.Container:
     if first.has(L.CONTEXT_IMAGE):
         left.append(_view(first, L.CONTEXT_IMAGE, "context"))
     columns: list[rrb.Container] = []
-    if left:
-        columns.append(rrb.Vertical(*left, row_shares=[4, 4][: len(left)]))
     planned = any(ep.has(L.PLAN_IMAGE) for ep in executions)
     for ep in executions:
         # Arrows without their labels: a label is wider than a column.
@@ -201,6 +201,14 @@ def compare_tab(executions: Sequence[EpisodeSummary]) -> rrb.Container:
         cells.append(_status(ep, f"{ep.label} · status"))
         shares.append(1.2 if ep.has(L.PLAN_IMAGE) or not planned else 5.2)
         columns.append(rrb.Vertical(*cells, row_shares=shares))
+    # At most METHOD_COLUMNS methods a row, so that each frame stays large enough to read.
+    rows = [rrb.Horizontal(*columns[k:k + L.METHOD_COLUMNS],
+                           column_shares=[1.0] * len(columns[k:k + L.METHOD_COLUMNS]))
+            for k in range(0, len(columns), L.METHOD_COLUMNS)]
+    wide = min(len(columns), L.METHOD_COLUMNS)
+    methods: rrb.Container = rows[0] if len(rows) == 1 else rrb.Vertical(*rows)
+    frames = (rrb.Horizontal(rrb.Vertical(*left, row_shares=[4, 4][: len(left)]), methods,
+                             column_shares=[1, wide]) if left else methods)
     plots: list[rrb.View] = [
         _plot("distance to goal (dot: the end)",
               [e for ep in executions for e in (f"{ep.root}/{L.DISTANCE}",
@@ -210,11 +218,11 @@ def compare_tab(executions: Sequence[EpisodeSummary]) -> rrb.Container:
         plots.append(_plot("tracked waypoint (index)",
                            [f"{ep.root}/{L.PLAN_WAYPOINT}" for ep in executions
                             if ep.has(L.PLAN_WAYPOINT)]))
-    plots.append(rrb.TextLogView(origin="/", contents=[f"+ {ep.root}/{L.OUTCOME}"
+    plots.append(rrb.TextLogView(origin=f"{L.ROOT}/{first.stream}", contents=[f"+ {ep.root}/{L.OUTCOME}"
                                                        for ep in executions],
                                  name="outcomes"))
-    return rrb.Vertical(rrb.Horizontal(*columns), rrb.Horizontal(*plots),
-                        row_shares=[4, 1.3], name=COMPARE_TAB)
+    return rrb.Vertical(frames, rrb.Horizontal(*plots), row_shares=[4 * len(rows), 1.3],
+                        name=COMPARE_TAB)
 
 
 def task_groups(executions: Sequence[EpisodeSummary]) -> list[list[EpisodeSummary]]:

@@ -12,6 +12,10 @@ from typing import Final
 APPLICATION_ID: Final = "vpa"
 DEFAULT_MAX_TABS: Final = 16  # tasks / episodes with a tab of their own in the layout
 OVERVIEW_MAX: Final = 12  # a dataset's overview tab shows the first 12 episodes side by side
+METHOD_COLUMNS: Final = 5  # methods per row of a task's view (more wrap to another row)
+# Every image view the layout opens on spans at least this share of the window's width and of
+# its height (5 methods and the goal in a row: 1/6; checked by the tests).
+MIN_IMAGE_SHARE: Final = 0.12
 
 # --- timelines --------------------------------------------------------------------------------
 TIMELINE_STEP: Final = "step"  # the episode's own step: executions and episodes align on it
