@@ -153,7 +153,7 @@ def test_executions_of_a_task_are_compared_on_one_timeline(tmp_path: Path,
         for part in ("distance", "outcome/final_distance")]
     for eid, label in (("exec-a", "vpa"), ("exec-b", "vpa+final")):
         names = {v.name for v in rrd.views if v.origin.startswith(f"/episodes/execution/{eid}")}
-        assert {label, f"{label} · tracked waypoint", f"{label} · status", "executed",
+        assert {label, f"{label} · waypoint", f"{label} · status", "executed",
                 "tracked waypoint"} <= names
     assert [ep.title for ep in result.episodes] == ["007 · vpa", "007 · vpa+final"]
     assert result.tabs == 2

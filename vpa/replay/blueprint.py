@@ -143,8 +143,8 @@ def execution_tab(ep: EpisodeSummary, name: str) -> rrb.Container:
     rows: list[rrb.View | rrb.Container] = [rrb.Horizontal(*frames)]
     shares = [5.0]
     if ep.has(L.PLAN_STRIP):
-        rows.append(rrb.Horizontal(_view(ep, L.PLAN_STRIP, "plan: every waypoint, the tracked "
-                                                           "one boxed"), _status(ep),
+        rows.append(rrb.Horizontal(_view(ep, L.PLAN_STRIP, "plan (tracked waypoint boxed)"),
+                                   _status(ep),
                                    column_shares=[3, 1]))
         shares.append(2.0)
     else:
@@ -196,7 +196,7 @@ def compare_tab(executions: Sequence[EpisodeSummary]) -> rrb.Container:
                                        labels=False)]
         shares = [4.0]
         if ep.has(L.PLAN_IMAGE):
-            cells.append(_view(ep, L.PLAN_IMAGE, f"{ep.label} · tracked waypoint"))
+            cells.append(_view(ep, L.PLAN_IMAGE, f"{ep.label} · waypoint"))
             shares.append(4.0)
         cells.append(_status(ep, f"{ep.label} · status"))
         shares.append(1.2 if ep.has(L.PLAN_IMAGE) or not planned else 5.2)
