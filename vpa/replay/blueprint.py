@@ -31,6 +31,7 @@ from __future__ import annotations
 import posixpath
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any, Literal
 
 import rerun as rr
 import rerun.blueprint as rrb
@@ -73,7 +74,7 @@ def _view(ep: EpisodeSummary, part: str, name: str, labels: bool = True) -> rrb.
     # plan and strip views hold their image alone (the strip's tracked box is below it).
     if part == L.OBS_IMAGE:
         arrows = f"{ep.root}/{L.OBS_ACTION}"
-        hide = {arrows: rr.Arrows2D.from_fields(show_labels=False).visualizer()}
+        hide: dict[Any, Any] = {arrows: rr.Arrows2D.from_fields(show_labels=False).visualizer()}
         return rrb.Spatial2DView(origin=f"{ep.root}/observation", name=name,
                                  overrides=None if labels or not ep.has(L.OBS_ACTION) else hide)
     if part == L.PLAN_STRIP:
@@ -81,7 +82,8 @@ def _view(ep: EpisodeSummary, part: str, name: str, labels: bool = True) -> rrb.
     return rrb.Spatial2DView(origin=f"{ep.root}/{part}", contents="$origin", name=name)
 
 
-def _plot(name: str, entities: Sequence[str], corner: str = "LeftTop") -> rrb.TimeSeriesView:
+def _plot(name: str, entities: Sequence[str],
+          corner: Literal["LeftTop", "RightTop"] = "LeftTop") -> rrb.TimeSeriesView:
     # Legend corners where the lines are not: distances fall, waypoint indices rise.
     origin = posixpath.commonpath(list(entities)) if entities else "/"
     return rrb.TimeSeriesView(origin=origin, contents=[f"+ {e}" for e in entities], name=name,
@@ -218,8 +220,8 @@ def compare_tab(executions: Sequence[EpisodeSummary]) -> rrb.Container:
         plots.append(_plot("tracked waypoint (index)",
                            [f"{ep.root}/{L.PLAN_WAYPOINT}" for ep in executions
                             if ep.has(L.PLAN_WAYPOINT)]))
-    plots.append(rrb.TextLogView(origin=f"{L.ROOT}/{first.stream}", contents=[f"+ {ep.root}/{L.OUTCOME}"
-                                                       for ep in executions],
+    plots.append(rrb.TextLogView(origin=f"{L.ROOT}/{first.stream}",
+                                 contents=[f"+ {ep.root}/{L.OUTCOME}" for ep in executions],
                                  name="outcomes"))
     return rrb.Vertical(frames, rrb.Horizontal(*plots), row_shares=[4 * len(rows), 1.3],
                         name=COMPARE_TAB)
@@ -299,8 +301,8 @@ def make_blueprint(episodes: Sequence[EpisodeSummary], max_tabs: int = DEFAULT_M
         roots.append({ep.root})
     active = 0
     if focus is not None:
-        group = next((g for g in plan.groups if g[0].task and g[0].task == focus.task), None)
-        wanted = group[0].root if group is not None else focus.episode
+        picked = [g[0].root for g in plan.groups if g[0].task and g[0].task == focus.task]
+        wanted = picked[0] if picked else focus.episode
         active = next((k for k, r in enumerate(roots) if wanted in r), 0)
     return rrb.Blueprint(
         rrb.Tabs(*tabs, active_tab=active, name="vpa replay"),

@@ -370,10 +370,13 @@ def outcome_of(events: list[Event], last_step: int, last_time_ns: int,
         step = max(last_step, int(d_steps[-1]) if len(d_steps) else 0)
         return Outcome(step, last_time_ns, "review" if review else "unfinished", last_d, "")
     final = done.detail.get("final_distance")
-    ok = isinstance(final, int | float) and not isinstance(final, bool) and np.isfinite(final)
+    if not (isinstance(final, int | float) and not isinstance(final, bool)
+            and np.isfinite(final)):
+        final = last_d
     return Outcome(done.step, done.log_time_ns,
                    "success" if done.detail.get("success") is True else "failure",
-                   float(final) if ok else last_d, str(done.detail.get("reason", "")))
+                   None if final is None else float(final),
+                   str(done.detail.get("reason", "")))
 
 
 STRIP_COLUMNS = 9  # waypoints per row of a plan strip
@@ -382,9 +385,11 @@ STRIP_GAP_PX = 2
 
 def plan_strip(plan: Plan) -> tuple[bytes, dict[int, tuple[float, float, float, float]]]:
     """Every waypoint of ``plan`` tiled in rows (PNG), and each one's box (x, y, w, h) in it."""
-    frames = [(i, cv2.imdecode(np.frombuffer(b, np.uint8), cv2.IMREAD_UNCHANGED))
-              for i, _, _, b in plan.waypoints]
-    frames = [(i, f) for i, f in frames if f is not None]
+    frames: list[tuple[int, np.ndarray]] = []
+    for i, _, _, b in plan.waypoints:
+        f = cv2.imdecode(np.frombuffer(b, np.uint8), cv2.IMREAD_UNCHANGED)
+        if f is not None:
+            frames.append((i, f))
     if not frames:
         return b"", {}
     h, w = frames[0][1].shape[:2]

@@ -41,13 +41,14 @@ def write_index(rec: rr.RecordingStream, episodes: tuple[EpisodeSummary, ...],
                 max_tabs: int) -> None:
     """Store the index in the recording ``rec``."""
     blob = json.dumps({"max_tabs": max_tabs, "episodes": [ep.to_json() for ep in episodes]})
-    rec.send_property(PROPERTY, rr.AnyValues(**{FIELD: blob}))
+    rec.send_property(PROPERTY, rr.AnyValues(index=blob))  # FIELD
 
 
 def _summary(d: dict[str, Any]) -> EpisodeSummary:
     known = {f.name for f in fields(EpisodeSummary)}
-    return EpisodeSummary(**{k: tuple(v) if isinstance(v, list) else v
-                             for k, v in d.items() if k in known})
+    values: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v
+                              for k, v in d.items() if k in known}
+    return EpisodeSummary(**values)
 
 
 def read_index(path: Path) -> Index:
