@@ -4,7 +4,7 @@ PY ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup demo test lint clean
+.PHONY: setup demo test test-viewer lint clean
 
 $(BIN)/vpa: pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -21,6 +21,11 @@ demo: setup
 
 test: setup
 	$(BIN)/python -m pytest -q
+
+# The replay drawn by the Rerun web viewer in headless Chromium (apt-get install -y chromium)
+test-viewer: setup
+	$(BIN)/pip install -q -e '.[shots]'
+	$(BIN)/python -m pytest -q -m viewer tests/tools/test_screenshot_replay.py
 
 lint: setup
 	$(BIN)/ruff check vpa tests tools
