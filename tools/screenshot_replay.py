@@ -9,10 +9,14 @@ headless Chromium loads the web viewer with the time cursor set by the URL's ``#
 and is driven over the Chrome DevTools protocol; the PNG is saved once two consecutive
 captures are identical (WebGL through SwiftShader takes ~40-70 s to settle). Shots:
 
-- ``opening.png``: the view the recording opens on;
-- ``task-<task>-step-<n>.png``: the first task's methods side by side at two steps;
-- ``detail-<task>-<method>.png``: one execution's own tab;
-- for a recording without executions: ``opening.png`` at two steps and an episode's tab.
+- ``opening.png``: the view the recording opens on (at its last step);
+- ``task-early.png``, ``task-late.png``: the first task's methods side by side at a quarter
+  of its longest run and at its end;
+- ``detail.png``: one execution's own tab at half its run;
+- for a recording without executions: ``opening.png``, ``opening-late.png`` (the opening
+  view at the first episode's last step) and ``episode.png`` (its own tab).
+
+The step of each shot is printed beside its file.
 
 Needs Debian's ``chromium`` (``apt-get install -y chromium``) and aiohttp (the ``shots``
 extra: ``pip install -e .[shots]``). Prints what it saved, and a JSON line at the end.
@@ -211,28 +215,27 @@ def take(rrd: Path, shot: Shot, out_dir: Path, work: Path, size: tuple[int, int]
         wait_http(f"http://127.0.0.1:{devtools}/json/version", 60)
         waited = asyncio.run(_capture(devtools, url, size[0], size[1], target, timeout_s,
                                       settle_s=45.0))
-    print(f"{target}: {waited:.0f} s", flush=True)
+    print(f"{target}: step {shot.step}, drawn in {waited:.0f} s", flush=True)
     return target
 
 
 def plan_shots(rrd: Path) -> list[Shot]:
     """The shots of a recording: opening view, a task at two steps, one execution's detail."""
     index = read_index(rrd)
-    executions = [ep for ep in index.episodes if ep.is_execution]
+    executions = [ep for ep in index.episodes if ep.is_execution and not ep.is_plan_review]
     if not executions:
         first = index.episodes[0]
         last = max(first.last_step, 1)
-        return [Shot("opening", None, 0), Shot(f"opening-step-{last}", None, last),
-                Shot(f"episode-{first.episode_id}", Focus(episode=first.root), last // 2)]
+        return [Shot("opening", None, 0), Shot("opening-late", Focus(), last),
+                Shot("episode", Focus(episode=first.root), last // 2)]
     task = executions[0].task
     longest = max(ep.last_step for ep in executions if ep.task == task)
     early, late = max(1, longest // 4), longest
     detail = next((ep for ep in executions if ep.task == task and ep.plans), executions[0])
     return [Shot("opening", None, 0),
-            Shot(f"task-{task}-step-{early}", Focus(task=task), early),
-            Shot(f"task-{task}-step-{late}", Focus(task=task), late),
-            Shot(f"detail-{detail.episode_id}", Focus(episode=detail.root),
-                 max(1, detail.last_step // 2))]
+            Shot("task-early", Focus(task=task), early),
+            Shot("task-late", Focus(task=task), late),
+            Shot("detail", Focus(episode=detail.root), max(1, detail.last_step // 2))]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -57,10 +57,9 @@ def test_free_ports_are_never_reruns_default(monkeypatch: pytest.MonkeyPatch) ->
 
 def test_the_shots_of_a_replay(tmp_path: Path) -> None:
     plan = shots.plan_shots(_replay(tmp_path))
-    assert [s.name for s in plan] == ["opening", "task-t-003-step-1", "task-t-003-step-7",
-                                      "detail-t-003-vpa"]
+    assert [s.name for s in plan] == ["opening", "task-early", "task-late", "detail"]
     assert plan[0].focus is None
-    assert plan[1].focus == Focus(task="t-003") and plan[2].step == 7
+    assert plan[1].focus == Focus(task="t-003") and (plan[1].step, plan[2].step) == (1, 7)
     assert plan[3].focus == Focus(episode="/episodes/execution/t-003-vpa")
 
 

@@ -62,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     what = ", ".join(f"{n} {s}" for s, n in sorted(streams.items()))
     where = str(result.output) if result.output else "the Rerun viewer"
     print(f"{where}: {len(result.episodes)} episode(s) ({what}), {result.frames} frames, "
-          f"{result.tabs} tab(s), {result.seconds:.2f} s")
+          f"{result.tabs} with a view of their own, {result.seconds:.2f} s")
     if result.output and result.spawned:
         print(f"opened in the Rerun viewer; reopen with `rerun {result.output}`")
     elif result.output:
