@@ -30,8 +30,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--episodes", metavar="ID,...", default="",
                         help="only these episode ids (file stems), in this order")
     parser.add_argument("--max-tabs", type=int, default=DEFAULT_MAX_TABS, metavar="N",
-                        help=f"tabs for at most N episodes in the layout (default "
-                             f"{DEFAULT_MAX_TABS}); all are recorded")
+                        help=f"at most N top-level tabs (tasks, plans, dataset episodes) in "
+                             f"the layout (default {DEFAULT_MAX_TABS}); all are recorded")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
 
 
