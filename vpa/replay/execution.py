@@ -242,9 +242,11 @@ def place_plans(plans: list[Plan], action_steps: np.ndarray, step_times: dict[in
             idx = 1 + (s - p.start) // p.steps_per_waypoint
             t_ns = step_times.get(s, p.waypoints[0][2])
             if idx <= p.last_index:
-                blob = next(b for i, _, _, b in p.waypoints if i == min(idx, p.last_index))
-                rows.append((s, t_ns, p.plan_id, idx, blob))
-                shown.add((p.plan_id, idx))
+                # the waypoint, or the last one logged before it when the indices have gaps
+                i, blob = max(((i, b) for i, _, _, b in p.waypoints if i <= idx),
+                              key=lambda r: r[0], default=(p.waypoints[0][0], p.waypoints[0][3]))
+                rows.append((s, t_ns, p.plan_id, i, blob))
+                shown.add((p.plan_id, i))
             elif goal is not None:
                 rows.append((s, t_ns, p.plan_id, -1, goal[1]))
     rows.sort(key=lambda r: r[0])
