@@ -248,6 +248,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--timeout", type=float, default=240.0,
                         help="seconds to wait for a view to settle (default 240)")
     parser.add_argument("--only", default="", help="only shots whose name contains this")
+    parser.add_argument("--colors", type=int, default=0,
+                        help="save with a palette of this many colours (smaller files for "
+                             "docs; Pillow, a dependency of matplotlib); 0 keeps full colour")
     args = parser.parse_args(argv)
     if not args.rrd.is_file():
         sys.exit(f"screenshot_replay: {args.rrd}: no such file")
@@ -259,7 +262,14 @@ def main(argv: list[str] | None = None) -> int:
         for shot in plan_shots(args.rrd):
             if args.only and args.only not in shot.name:
                 continue
-            saved.append(str(take(args.rrd, shot, args.out, Path(tmp), size, args.timeout)))
+            png = take(args.rrd, shot, args.out, Path(tmp), size, args.timeout)
+            if args.colors:
+                from PIL import Image
+
+                with Image.open(png) as image:
+                    small = image.convert("RGB").quantize(colors=args.colors)
+                small.save(png, optimize=True)
+            saved.append(str(png))
     print(json.dumps({"rrd": str(args.rrd), "saved": saved}))
     return 0
 
