@@ -267,7 +267,8 @@ def main(argv: list[str] | None = None) -> int:
                 from PIL import Image
 
                 with Image.open(png) as image:
-                    small = image.convert("RGB").quantize(colors=args.colors)
+                    small = image.convert("RGB").quantize(colors=args.colors,
+                                                          method=Image.Quantize.MEDIANCUT)
                 small.save(png, optimize=True)
             saved.append(str(png))
     print(json.dumps({"rrd": str(args.rrd), "saved": saved}))
