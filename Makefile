@@ -4,7 +4,7 @@ PY ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup demo test test-viewer lint clean
+.PHONY: setup demo test test-viewer lint clean interop-lerobot
 
 $(BIN)/vpa: pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -31,5 +31,25 @@ lint: setup
 	$(BIN)/ruff check vpa tests tools
 	$(BIN)/mypy vpa tools
 
+# LeRobot interop: our export loaded by the real lerobot 0.6.1 (Python 3.12) in an environment
+# of its own, every frame and action compared with the episodes (tests marked `interop`).
+# torch comes first from TORCH_INDEX (the CPU builds); the constraints keep lerobot's
+# requirements from replacing it. TORCH_INDEX=https://pypi.org/simple takes PyPI's build
+# instead (a CUDA build: several GB).
+INTEROP_PY ?= python3.12
+INTEROP_VENV ?= .venv-lerobot
+TORCH_INDEX ?= https://download.pytorch.org/whl/cpu
+INTEROP_CONSTRAINTS := tools/interop/lerobot-constraints.txt
+
+$(INTEROP_VENV)/bin/lerobot-ready: $(INTEROP_CONSTRAINTS)
+	test -x $(INTEROP_VENV)/bin/python || $(INTEROP_PY) -m venv $(INTEROP_VENV)
+	$(INTEROP_VENV)/bin/pip install -q --index-url $(TORCH_INDEX) -c $(INTEROP_CONSTRAINTS) torch torchvision
+	$(INTEROP_VENV)/bin/pip install -q -c $(INTEROP_CONSTRAINTS) 'lerobot[dataset]==0.6.1'
+	$(INTEROP_VENV)/bin/python -c 'import lerobot, torch; print("lerobot", lerobot.__version__, "torch", torch.__version__)'
+	touch $@
+
+interop-lerobot: setup $(INTEROP_VENV)/bin/lerobot-ready
+	VPA_LEROBOT_PYTHON=$(abspath $(INTEROP_VENV))/bin/python $(BIN)/python -m pytest -q -m interop tests/export
+
 clean:
-	rm -rf $(VENV) build *.egg-info
+	rm -rf $(VENV) $(INTEROP_VENV) build *.egg-info

@@ -22,6 +22,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     lr.add_argument("--task", default="", help="task text of every episode "
                     "(default: 'manipulate the <domain>')")
     lr.add_argument("--streams", nargs="+", help="streams to export (default: all)")
+    lr.add_argument("--with-observations", action="store_true",
+                    help="also export frames without an action (observation episodes, each "
+                         "episode's last frame): action zeros, flagged vpa.has_action=false; "
+                         "by default only frames a policy can learn from")
     lr.add_argument("--json", action="store_true", help="print the report as JSON")
 
 
@@ -30,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
     from vpa.export.lerobot import export_lerobot
 
     report = export_lerobot(args.dataset, args.out, fps=args.fps, task=args.task or None,
-                            streams=args.streams)
+                            streams=args.streams, observations=args.with_observations)
     if args.json:
         print(json.dumps(report, indent=2))
     else:
