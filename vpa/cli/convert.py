@@ -6,6 +6,7 @@
     vpa convert rosbag recordings/ --list-topics                   # image / action topics
     vpa convert video by_hand.mp4 --spec recorders/rope-video.toml --out datasets/rope
     vpa convert video 0 --domain rope --out datasets/rope           # camera 0, Ctrl-C ends
+    vpa convert lerobot exports/pusht --image-key observation.image --out datasets/pusht
 
 Flags override the spec. Converting again skips the episodes already there.
 """
@@ -27,7 +28,8 @@ from vpa.ingest.convert_spec import ConvertSpec
 from vpa.log.inspect import format_sync
 
 NAME = "convert"
-HELP = "Import ROS1/ROS2 bags or videos (file or camera) as episodes of a dataset folder."
+HELP = ("Import ROS1/ROS2 bags, videos (file or camera) or LeRobot v3 datasets as episodes of "
+        "a dataset folder.")
 
 
 def _common(p: argparse.ArgumentParser, out_required: bool = True) -> None:
@@ -77,6 +79,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     vd.add_argument("--fps", type=float, help="frame rate when the source has no timestamps")
     vd.add_argument("--total-frames", type=int, help="stop after this many frames")
     _common(vd)
+    _add_lerobot(sub)
 
 
 def resolve_spec(args: argparse.Namespace) -> ConvertSpec:
@@ -128,6 +131,8 @@ def _summary(report: ConvertReport) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Exit 0 when the conversion completed."""
+    if args.kind == "lerobot":
+        return _run_lerobot(args)
     if args.kind == "rosbag" and args.list_topics:
         from vpa.ingest.rosbag import expand_bags, list_topics
 
@@ -162,5 +167,40 @@ def run(args: argparse.Namespace) -> int:
 
             report = convert_video(parse_source(args.source), spec, args.out,
                                    progress=bar.update)
+    print(json.dumps(report.to_dict(), indent=2) if args.json else _summary(report))
+    return 0
+
+
+def _add_lerobot(sub: Any) -> None:
+    lr = sub.add_parser("lerobot", help="a local LeRobot v3 dataset (parquet images or mp4 "
+                        "videos)", description="Convert a local LeRobot v3 dataset: one "
+                        "episode per LeRobot episode, a camera as the observation image, "
+                        "`action` as the labelled stream.")
+    lr.add_argument("root", type=Path, help="the LeRobot dataset folder (meta/info.json)")
+    lr.add_argument("--out", type=Path, required=True, help="dataset folder (created if "
+                    "missing)")
+    lr.add_argument("--spec", type=Path, help="conversion spec (TOML): domain, name, "
+                    "[preprocess], [episodes] min_frames")
+    lr.add_argument("--domain", help="domain of the episodes (overrides the spec)")
+    lr.add_argument("--name", help="spec name recorded in the episodes (overrides the spec)")
+    lr.add_argument("--image-key", help="camera feature to use (default: the only one)")
+    lr.add_argument("--action-key", default="action", help="action feature (default action)")
+    lr.add_argument("--no-actions", action="store_true",
+                    help="import observation episodes, ignoring the actions")
+    lr.add_argument("--context-key", help="camera whose first frame is each episode's context "
+                    "image (e.g. observation.images.context of a vpa export)")
+    lr.add_argument("--json", action="store_true", help="print the report as JSON")
+
+
+def _run_lerobot(args: argparse.Namespace) -> int:
+    from vpa.ingest.lerobot import convert_lerobot
+
+    spec = ConvertSpec.from_file(args.spec) if args.spec else ConvertSpec()
+    spec = dataclasses.replace(spec, **{k: v for k, v in (("domain", args.domain),
+                                                          ("name", args.name)) if v})
+    with tqdm(unit="frame", disable=None, file=sys.stderr, leave=False) as bar:
+        report = convert_lerobot(args.root, spec, args.out, image_key=args.image_key,
+                                 action_key=None if args.no_actions else args.action_key,
+                                 context_key=args.context_key, progress=bar.update)
     print(json.dumps(report.to_dict(), indent=2) if args.json else _summary(report))
     return 0
