@@ -28,10 +28,11 @@ def to_uint8(chw: object) -> np.ndarray:
 
 def main() -> int:
     root, out = Path(sys.argv[1]), Path(sys.argv[2])
-    import datasets
     import lerobot
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from lerobot.datasets.streaming_dataset import StreamingLeRobotDataset
+
+    import datasets
 
     ds = LeRobotDataset("vpa/export", root=root)
     cam = ds.meta.camera_keys
