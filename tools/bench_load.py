@@ -7,13 +7,17 @@
 Everything runs pinned to one CPU core (torch and OpenCV with one thread), best of --repeat.
 
 (a) cold: decode every episode from MCAP (``vpa.data.frames.read_episode``, the path of
-    ``vpa build``) in frames/s, with a split into scan (``EpisodeReader``: file → records) and
-    PNG decode; the log layer's own ``EpisodeReader.frames()`` for comparison; and samples/s
-    into batches of 64 pairs (decode + batch) — target >= 20k frames/s.
+    ``vpa build``: chunks parsed from the bytes, PNGs inflated and un-filtered with numpy) in
+    frames/s, against the full-scan path in the same run (``read_episode_scanned``:
+    ``EpisodeReader`` + OpenCV), with a split into chunk parse and PNG decode; the log layer's
+    own ``EpisodeReader.frames()`` for comparison; and samples/s into batches of 64 pairs
+    (decode + batch) — target >= 40k frames/s on the sim frames.
 (b) warm: ``ObservationPairs`` / ``LabelledTriples`` through ``BatchLoader`` (batch 64, 64×64)
-    from the page-cached frame cache, in samples/s (one sample = an (o, o') pair), against the
-    ceiling: the same batches gathered from a plain in-memory uint8 array of the same frames
-    and converted the same way (and gather-only) — target warm >= 0.5× ceiling.
+    from the page-cached frame cache, in samples/s (one sample = an (o, o') pair): uint8
+    batches (``as_uint8=True``: what a trainer moves to its device and converts there) against
+    gather-only (the same rows gathered from a plain in-memory array) — target >= 0.25×; float
+    batches (converted on this CPU) against the ceiling: the same gathers converted the same
+    way — target >= 0.5×.
 (c) conversion: ``convert_rosbag`` messages/s against ``AnyReader`` reading (and
     deserialising) the same bag — target >= 0.8× — and against AnyReader also decoding every
     image: VGA rgb8 or JPEG images + Float32MultiArray actions at 30 Hz, in ROS1 / ROS2
@@ -48,7 +52,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from vpa.data.build import build_index  # noqa: E402
-from vpa.data.frames import read_episode  # noqa: E402
+from vpa.data.frames import read_episode, read_episode_scanned  # noqa: E402
 from vpa.data.index import DatasetIndex  # noqa: E402
 from vpa.data.loaders import (  # noqa: E402
     BatchLoader,
@@ -58,6 +62,7 @@ from vpa.data.loaders import (  # noqa: E402
 )
 from vpa.images import to_tensor  # noqa: E402
 from vpa.log import EpisodeFacts, EpisodeReader, EpisodeWriter  # noqa: E402
+from vpa.log.chunks import read_chunks  # noqa: E402
 
 BATCH = 64
 
@@ -165,8 +170,14 @@ def bench_cold(folder: Path, repeat: int) -> dict[str, Any]:
     def decode_all() -> list[np.ndarray]:
         return [read_episode(p).frames for p in files]
 
+    def decode_scanned() -> list[np.ndarray]:
+        return [read_episode_scanned(p).frames for p in files]
+
     def scan_all() -> int:
         return sum(EpisodeReader(p).steps for p in files)
+
+    def chunks_all() -> int:
+        return sum(len(read_chunks(p).payloads("/observation/image")) for p in files)
 
     def log_layer_frames() -> int:
         return sum(len(EpisodeReader(p).frames()[1]) for p in files)
@@ -183,9 +194,10 @@ def bench_cold(folder: Path, repeat: int) -> dict[str, Any]:
                 samples += len(idx)
         return samples
 
-    t_decode, frames = best(decode_all, repeat)
+    _, frames = best(decode_all, 1)
     n = sum(len(f) for f in frames)
-    t_scan, _ = best(scan_all, repeat)
+    t = best_interleaved({"decode": decode_all, "scanned": decode_scanned, "scan": scan_all,
+                          "chunks": chunks_all}, repeat)
     t_log, _ = best(log_layer_frames, repeat)
     t_batch, samples = best(decode_and_batch, repeat)
     prof = cProfile.Profile()
@@ -197,10 +209,13 @@ def bench_cold(folder: Path, repeat: int) -> dict[str, Any]:
                  reverse=True)
     by_fn = {name: round(100 * ct / max(stats.total_tt, 1e-9), 1)  # type: ignore[attr-defined]
              for ct, name in top if any(s in name for s in (
-                 "scan", "records", "read_episode", "decode_into", "imdecode", "cvtColor",
-                 "__init__", "actions", "breakup_chunk", "decode_image_msg"))}
-    return {"frames": n, "frames_per_s": n / t_decode, "scan_frames_per_s": n / t_scan,
-            "decode_only_frames_per_s": n / max(t_decode - t_scan, 1e-9),
+                 "read_chunks", "_records", "decompress", "_decode_png_up", "cumsum",
+                 "read_episode", "_read_fast", "_vectors_fast", "decode_image_msg"))}
+    return {"frames": n, "frames_per_s": n / t["decode"],
+            "scanned_frames_per_s": n / t["scanned"],
+            "fast_over_scanned": t["scanned"] / t["decode"],
+            "scan_frames_per_s": n / t["scan"], "chunks_frames_per_s": n / t["chunks"],
+            "decode_only_frames_per_s": n / max(t["decode"] - t["chunks"], 1e-9),
             "log_layer_frames_per_s": n / t_log, "samples_per_s_into_batches": samples / t_batch,
             "profile_cumulative_pct": dict(list(by_fn.items())[:12])}
 
@@ -208,21 +223,27 @@ def bench_cold(folder: Path, repeat: int) -> dict[str, Any]:
 # --- (b) warm ------------------------------------------------------------------------------------
 
 def bench_warm(folder: Path, repeat: int) -> dict[str, Any]:
+    """Warm loading: uint8 batches (what a trainer moves to its device and converts there)
+    against gather-only, float batches (converted here, on the CPU) against the ceiling."""
     index = DatasetIndex.open(folder)
     out: dict[str, Any] = {}
     mem = np.array(index.frames)  # the ceiling's plain in-memory array of the same frames
-    for name, ds in (("pairs", ObservationPairs(index, split=None)),
-                     ("triples", LabelledTriples(index, split=None))):
-        loader = BatchLoader(ds, batch_size=BATCH, seed=0)
-        for _ in loader:  # warm the page cache
+    for name, make in (("pairs", ObservationPairs), ("triples", LabelledTriples)):
+        ds_float, ds_u8 = make(index, split=None), make(index, split=None, as_uint8=True)
+        loader = BatchLoader(ds_float, batch_size=BATCH, seed=0)
+        loader_u8 = BatchLoader(ds_u8, batch_size=BATCH, seed=0)
+        for _ in loader_u8:  # warm the page cache
             pass
 
         def warm(loader: BatchLoader = loader) -> int:
             return sum(b["o"].shape[0] for b in loader)
 
-        sampler = SortedBatchSampler(len(ds), BATCH, seed=0)
+        def warm_u8(loader: BatchLoader = loader_u8) -> int:
+            return sum(b["o"].shape[0] for b in loader)
+
+        sampler = SortedBatchSampler(len(ds_float), BATCH, seed=0)
         batches = list(sampler.batches())
-        rows = list(ds.rows.values())
+        rows = list(ds_float.rows.values())
 
         def ceiling(batches: list[np.ndarray] = batches,
                     rows: list[np.ndarray] = rows) -> int:
@@ -242,13 +263,16 @@ def bench_warm(folder: Path, repeat: int) -> dict[str, Any]:
                 n += len(idx)
             return n
 
-        n = warm()
-        t = best_interleaved({"warm": warm, "ceiling": ceiling, "gather": gather_only}, repeat)
-        t_w, t_c, t_g = t["warm"], t["ceiling"], t["gather"]
-        out[name] = {"samples": n, "warm_samples_per_s": n / t_w,
-                     "ceiling_samples_per_s": n / t_c,
-                     "gather_only_samples_per_s": n / t_g,
-                     "warm_over_ceiling": t_c / t_w, "warm_over_gather_only": t_g / t_w}
+        n = warm_u8()
+        t = best_interleaved({"warm_u8": warm_u8, "gather": gather_only, "warm": warm,
+                              "ceiling": ceiling}, repeat)
+        out[name] = {"samples": n, "warm_uint8_samples_per_s": n / t["warm_u8"],
+                     "gather_only_samples_per_s": n / t["gather"],
+                     "warm_uint8_over_gather_only": t["gather"] / t["warm_u8"],
+                     "warm_float_samples_per_s": n / t["warm"],
+                     "ceiling_samples_per_s": n / t["ceiling"],
+                     "warm_float_over_ceiling": t["ceiling"] / t["warm"],
+                     "warm_float_over_gather_only": t["gather"] / t["warm"]}
     return out
 
 
@@ -447,23 +471,31 @@ def print_datasets(r: dict[str, Any]) -> None:
     rows: list[tuple[str, ...]] = [("measure", "sim", "camera", "target")]
     for label, get, target in (
         ("bytes/frame on disk", lambda d: d["bytes_per_frame"], ""),
-        ("cold: decode frames/s", lambda d: d["cold"]["frames_per_s"], ">= 20000"),
-        ("cold: scan only frames/s", lambda d: d["cold"]["scan_frames_per_s"], ""),
-        ("cold: PNG decode only frames/s", lambda d: d["cold"]["decode_only_frames_per_s"], ""),
+        ("cold: decode frames/s (read_episode)", lambda d: d["cold"]["frames_per_s"],
+         ">= 40000 (sim)"),
+        ("cold: full-scan path frames/s", lambda d: d["cold"]["scanned_frames_per_s"], ""),
+        ("cold: read_episode / full-scan path", lambda d: d["cold"]["fast_over_scanned"], ""),
+        ("cold: chunk parse only frames/s", lambda d: d["cold"]["chunks_frames_per_s"], ""),
+        ("cold: EpisodeReader scan frames/s", lambda d: d["cold"]["scan_frames_per_s"], ""),
+        ("cold: PNG decode + vectors frames/s",
+         lambda d: d["cold"]["decode_only_frames_per_s"], ""),
         ("cold: EpisodeReader.frames() frames/s",
          lambda d: d["cold"]["log_layer_frames_per_s"], ""),
         ("cold: samples/s into batches", lambda d: d["cold"]["samples_per_s_into_batches"], ""),
         ("build: frames/s", lambda d: d["build_frames_per_s"], ""),
-        ("warm pairs: samples/s", lambda d: d["warm"]["pairs"]["warm_samples_per_s"], ""),
-        ("ceiling pairs: samples/s", lambda d: d["warm"]["pairs"]["ceiling_samples_per_s"], ""),
-        ("warm / ceiling (pairs)", lambda d: d["warm"]["pairs"]["warm_over_ceiling"], ">= 0.5"),
-        ("warm / gather-only (pairs)", lambda d: d["warm"]["pairs"]["warm_over_gather_only"],
-         ""),
-        ("warm triples: samples/s", lambda d: d["warm"]["triples"]["warm_samples_per_s"], ""),
-        ("warm / ceiling (triples)", lambda d: d["warm"]["triples"]["warm_over_ceiling"],
-         ">= 0.5"),
     ):
         rows.append((label, *(_fmt(get(r[k])) for k in ("sim", "camera")), target))
+    for kind in ("pairs", "triples"):
+        for label, key, target in (
+            ("warm uint8: samples/s", "warm_uint8_samples_per_s", ""),
+            ("gather-only: samples/s", "gather_only_samples_per_s", ""),
+            ("warm uint8 / gather-only", "warm_uint8_over_gather_only", ">= 0.25"),
+            ("warm float: samples/s", "warm_float_samples_per_s", ""),
+            ("warm float / ceiling", "warm_float_over_ceiling", ">= 0.5"),
+            ("warm float / gather-only", "warm_float_over_gather_only", ""),
+        ):
+            rows.append((f"{label} ({kind})",
+                         *(_fmt(r[k]["warm"][kind][key]) for k in ("sim", "camera")), target))
     width = [max(len(row[i]) for row in rows) for i in range(4)]
     for row in rows:
         print("  ".join(c.ljust(width[i]) for i, c in enumerate(row)))
