@@ -52,6 +52,7 @@ def test_other_pngs_and_bad_files_take_the_full_path(tmp_dataset: Path, make_epi
     with EpisodeWriter(tmp_dataset, facts) as w:
         for t, img in enumerate(images):  # libpng's adaptive filters (not only "up")
             ok, png = cv2.imencode(".png", img[:, :, ::-1])
+            assert ok
             w.encoded_image(t, png.tobytes(), log_time_ns=t + 1)
     path = tmp_dataset / "adaptive.mcap"
     with pytest.raises(FastReadUnsupported, match="other filters"):

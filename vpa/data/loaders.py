@@ -48,13 +48,15 @@ class _Cache:
     @property
     def frames(self) -> np.ndarray:
         if self._frames is None:
-            self._frames = np.load(self.frames_path, mmap_mode="r")
+            # a plain ndarray view of the map: fancy-indexing the np.memmap subclass costs
+            # a third more per batch (its __array_finalize__ on every result)
+            self._frames = np.asarray(np.load(self.frames_path, mmap_mode="r"))
         return self._frames
 
     @property
     def context(self) -> np.ndarray:
         if self._context is None:
-            self._context = np.load(self.context_path, mmap_mode="r")
+            self._context = np.asarray(np.load(self.context_path, mmap_mode="r"))
         return self._context
 
     def __getstate__(self) -> dict[str, Any]:
