@@ -39,6 +39,7 @@ from vpa.ingest.convert import (
     publish,
 )
 from vpa.ingest.convert_spec import ConvertSpec
+from vpa.ingest.ros_images import decode_compressed, from_cv2
 from vpa.log.metadata import EpisodeFacts
 
 Progress = Callable[[int], None]
@@ -282,18 +283,10 @@ def _decode_image(value: Any, where: str) -> np.ndarray:
     if not data:
         raise ConvertError(f"{where}: no image bytes (an image stored by path is not "
                            "supported; re-save the dataset with embedded images)")
-    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise ConvertError(f"{where}: the image bytes do not decode (PNG/JPEG expected)")
-    return _rgb(img)
-
-
-def _rgb(img: np.ndarray) -> np.ndarray:
-    if img.ndim == 2:
-        return img[:, :, None]
-    if img.shape[2] == 4:
-        return cv2.cvtColor(img, cv2.COLOR_BGRA2RGB)
-    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+    try:
+        return decode_compressed("png/jpeg", data)
+    except ConvertError as exc:
+        raise ConvertError(f"{where}: {exc}") from exc
 
 
 class _VideoFrames:
@@ -320,7 +313,7 @@ class _VideoFrames:
                                        "decode with OpenCV)")
                 self._pos += 1
             assert img is not None  # the loop above read frame k
-            out.append(_rgb(img))
+            out.append(from_cv2(img))
         return np.stack(out)
 
     def _open(self, path: Path) -> None:
