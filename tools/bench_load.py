@@ -164,6 +164,18 @@ def write_dataset(folder: Path, frames: np.ndarray, actions: np.ndarray, length:
 
 # --- (a) cold ------------------------------------------------------------------------------------
 
+def best_cpu(fns: dict[str, Callable[[], Any]], repeat: int) -> dict[str, float]:
+    """Best CPU time (this process) of each function, taking turns: what one core gives when
+    other work shares it (wall time then counts the waits too)."""
+    times: dict[str, list[float]] = {k: [] for k in fns}
+    for _ in range(repeat):
+        for k, fn in fns.items():
+            t = time.process_time()
+            fn()
+            times[k].append(time.process_time() - t)
+    return {k: min(v) for k, v in times.items()}
+
+
 def bench_cold(folder: Path, repeat: int) -> dict[str, Any]:
     files = sorted(folder.glob("*.mcap"))
 
@@ -198,6 +210,7 @@ def bench_cold(folder: Path, repeat: int) -> dict[str, Any]:
     n = sum(len(f) for f in frames)
     t = best_interleaved({"decode": decode_all, "scanned": decode_scanned, "scan": scan_all,
                           "chunks": chunks_all}, repeat)
+    cpu = best_cpu({"decode": decode_all, "scanned": decode_scanned}, repeat)
     t_log, _ = best(log_layer_frames, repeat)
     t_batch, samples = best(decode_and_batch, repeat)
     prof = cProfile.Profile()
@@ -209,11 +222,12 @@ def bench_cold(folder: Path, repeat: int) -> dict[str, Any]:
                  reverse=True)
     by_fn = {name: round(100 * ct / max(stats.total_tt, 1e-9), 1)  # type: ignore[attr-defined]
              for ct, name in top if any(s in name for s in (
-                 "read_chunks", "_records", "decompress", "_decode_png_up", "cumsum",
-                 "read_episode", "_read_fast", "_vectors_fast", "decode_image_msg"))}
+                 "read_chunks", "_records", "decompress", "decode", "_inflate",
+                 "read_episode", "_read_fast", "_vectors_fast", "_by_step"))}
     return {"frames": n, "frames_per_s": n / t["decode"],
             "scanned_frames_per_s": n / t["scanned"],
             "fast_over_scanned": t["scanned"] / t["decode"],
+            "frames_per_cpu_s": n / cpu["decode"], "scanned_frames_per_cpu_s": n / cpu["scanned"],
             "scan_frames_per_s": n / t["scan"], "chunks_frames_per_s": n / t["chunks"],
             "decode_only_frames_per_s": n / max(t["decode"] - t["chunks"], 1e-9),
             "log_layer_frames_per_s": n / t_log, "samples_per_s_into_batches": samples / t_batch,
@@ -474,6 +488,10 @@ def print_datasets(r: dict[str, Any]) -> None:
         ("cold: decode frames/s (read_episode)", lambda d: d["cold"]["frames_per_s"],
          ">= 40000 (sim)"),
         ("cold: full-scan path frames/s", lambda d: d["cold"]["scanned_frames_per_s"], ""),
+        ("cold: decode frames per CPU-second", lambda d: d["cold"]["frames_per_cpu_s"],
+         ">= 40000 (sim)"),
+        ("cold: full-scan path frames per CPU-second",
+         lambda d: d["cold"]["scanned_frames_per_cpu_s"], ""),
         ("cold: read_episode / full-scan path", lambda d: d["cold"]["fast_over_scanned"], ""),
         ("cold: chunk parse only frames/s", lambda d: d["cold"]["chunks_frames_per_s"], ""),
         ("cold: EpisodeReader scan frames/s", lambda d: d["cold"]["scan_frames_per_s"], ""),
