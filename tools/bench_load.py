@@ -36,9 +36,11 @@ import json
 import os
 import pstats
 import shutil
+import struct
 import sys
 import tempfile
 import time
+import zlib
 from collections.abc import Callable
 from functools import partial
 from pathlib import Path
@@ -232,6 +234,73 @@ def bench_cold(folder: Path, repeat: int) -> dict[str, Any]:
             "decode_only_frames_per_s": n / max(t["decode"] - t["chunks"], 1e-9),
             "log_layer_frames_per_s": n / t_log, "samples_per_s_into_batches": samples / t_batch,
             "profile_cumulative_pct": dict(list(by_fn.items())[:12])}
+
+
+def bench_decode_options(frames: np.ndarray, repeat: int) -> dict[str, Any]:
+    """Frames/s of one episode's image decoding, by the ways to store and decode a frame:
+    OpenCV's PNG decoder, zlib or libdeflate inflate + the running sum of the "up" filter
+    (our fast path), and raw frames in MCAP-sized chunks of 8 compressed with lz4 or zstd (a
+    format we do not write; for comparison), with the bytes each needs per frame."""
+    import deflate
+    import lz4.frame
+    import zstandard
+
+    from vpa.log.schema import encode_png
+
+    n, (h, w, c) = len(frames), frames.shape[1:]
+    pngs = [encode_png(f) for f in frames]
+    idats = []
+    for p in pngs:  # our writer's PNGs: signature, IHDR, IDAT..., IEND
+        pos, parts = 8, []
+        while pos < len(p):
+            (size,) = struct.unpack_from(">I", p, pos)
+            if p[pos + 4 : pos + 8] == b"IDAT":
+                parts.append(p[pos + 8 : pos + 8 + size])
+            pos += 12 + size
+        idats.append(b"".join(parts))
+    row = 1 + w * c
+    lz4_chunks = [lz4.frame.compress(frames[i : i + 8].tobytes()) for i in range(0, n, 8)]
+    zstd_chunks = [zstandard.ZstdCompressor(level=3).compress(frames[i : i + 8].tobytes())
+                   for i in range(0, n, 8)]
+    out = np.empty_like(frames)
+
+    def unfilter(raw: bytes) -> None:
+        rows = np.frombuffer(raw, np.uint8).reshape(n, h, row)
+        flat = out.reshape(n, h, w * c)
+        flat[:, 0] = rows[:, 0, 1:]
+        for r in range(1, h):
+            np.add(flat[:, r - 1], rows[:, r, 1:], out=flat[:, r])
+
+    def opencv() -> None:
+        for i, p in enumerate(pngs):
+            bgr = cv2.imdecode(np.frombuffer(p, np.uint8), cv2.IMREAD_COLOR)
+            assert bgr is not None
+            cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB, dst=out[i])
+
+    def zlib_up() -> None:
+        unfilter(b"".join([zlib.decompress(d) for d in idats]))
+
+    def libdeflate_up() -> None:
+        unfilter(b"".join([deflate.zlib_decompress(d, h * row) for d in idats]))
+
+    def raw_chunks(chunks: list[bytes], decompress: Callable[[bytes], bytes]) -> None:
+        for j, chunk in enumerate(chunks):
+            block = np.frombuffer(decompress(chunk), np.uint8).reshape(-1, h, w, c)
+            out[8 * j : 8 * j + len(block)] = block
+
+    zstd = zstandard.ZstdDecompressor()
+    fns: dict[str, Callable[[], Any]] = {
+        "png_opencv": opencv, "png_zlib_up": zlib_up, "png_libdeflate_up": libdeflate_up,
+        "raw_lz4": partial(raw_chunks, lz4_chunks, lz4.frame.decompress),
+        "raw_zstd": partial(raw_chunks, zstd_chunks, zstd.decompress)}
+    libdeflate_up()
+    assert np.array_equal(out, frames)
+    t = best_cpu(fns, repeat)
+    size = {"png_opencv": sum(map(len, pngs)) / n, "raw_lz4": sum(map(len, lz4_chunks)) / n,
+            "raw_zstd": sum(map(len, zstd_chunks)) / n}
+    size["png_zlib_up"] = size["png_libdeflate_up"] = size["png_opencv"]
+    return {k: {"frames_per_cpu_s": n / v, "over_opencv": t["png_opencv"] / v,
+                "bytes_per_frame": size[k]} for k, v in t.items()}
 
 
 # --- (b) warm ------------------------------------------------------------------------------------
@@ -455,6 +524,7 @@ def main() -> int:
             r: dict[str, Any] = {"frames": n, "bytes_per_frame": size / n,
                                  "write_frames_per_s": n / t}
             r["cold"] = bench_cold(folder, args.repeat)
+            r["decode_options"] = bench_decode_options(frames[: args.episode_len], args.repeat)
             t_build, _ = best(partial(build_index, folder, full=True), 1)
             r["build_s"] = t_build
             r["build_frames_per_s"] = n / t_build
@@ -517,6 +587,16 @@ def print_datasets(r: dict[str, Any]) -> None:
     width = [max(len(row[i]) for row in rows) for i in range(4)]
     for row in rows:
         print("  ".join(c.ljust(width[i]) for i, c in enumerate(row)))
+    print()
+    print("decoding one episode's frames   sim: frames/CPU-s  x OpenCV  B/frame   "
+          "camera: frames/CPU-s  x OpenCV  B/frame")
+    for way in r["sim"]["decode_options"]:
+        cells = []
+        for k in ("sim", "camera"):
+            d = r[k]["decode_options"][way]
+            cells.append(f"{d['frames_per_cpu_s']:18,.0f}  {d['over_opencv']:8.2f}  "
+                         f"{d['bytes_per_frame']:7,.0f}")
+        print(f"{way:30}  " + "   ".join(cells))
     print()
 
 
