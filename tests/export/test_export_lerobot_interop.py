@@ -18,8 +18,11 @@ import pytest
 
 from vpa.constants import STREAM_EXECUTION, STREAM_LABELLED, STREAM_OBSERVATION
 from vpa.data.build import build_index
+from vpa.data.frames import read_episode
 from vpa.data.index import DatasetIndex
 from vpa.export.lerobot import KEY_CONTEXT, KEY_IMAGE, export_lerobot
+from vpa.ingest.convert_spec import ConvertSpec
+from vpa.ingest.lerobot import convert_lerobot
 
 pytestmark = pytest.mark.interop
 
@@ -27,15 +30,15 @@ ROOT = Path(__file__).resolve().parents[2]
 PYTHON = Path(os.environ.get("VPA_LEROBOT_PYTHON", ROOT / ".venv-lerobot" / "bin" / "python"))
 
 
-def _load(export: Path, tmp_path: Path) -> tuple[dict[str, np.ndarray], dict]:
+def _load(export: Path, tmp_path: Path, *extra: str) -> tuple[dict[str, np.ndarray], dict]:
     if not PYTHON.is_file():
         pytest.skip(f"no lerobot environment at {PYTHON}; run `make interop-lerobot`")
     out = tmp_path / f"{export.name}.npz"
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "HF_DATASETS_OFFLINE": "1",
            "HF_HOME": str(tmp_path / "hf"), "PYTHONPATH": ""}
     run = subprocess.run([str(PYTHON), str(ROOT / "tools" / "interop" / "lerobot_load.py"),
-                          str(export), str(out)], env=env, capture_output=True, text=True,
-                         timeout=600)
+                          str(export), str(out), *extra], env=env, capture_output=True,
+                         text=True, timeout=600)
     assert run.returncode == 0, run.stderr[-3000:]
     z = np.load(out)
     return {k: z[k] for k in z.files}, json.loads(str(z["report"]))
@@ -100,3 +103,29 @@ def test_lerobot_reads_the_context_camera(dataset: Path, tmp_path: Path) -> None
     np.testing.assert_array_equal(seen[f"frames/{KEY_IMAGE}"], frames)
     np.testing.assert_array_equal(seen[f"frames/{KEY_CONTEXT}"], index.context[ctx])
     np.testing.assert_array_equal(seen["actions"], acts)
+
+
+def test_lerobots_video_conversion_comes_back_through_our_importer(dataset: Path,
+                                                                    tmp_path: Path) -> None:
+    export, video = tmp_path / "ex", tmp_path / "video"
+    export_lerobot(dataset, export, streams=[STREAM_EXECUTION])
+    seen, _ = _load(export, tmp_path, "--to-video", str(video))
+    # lerobot's own tool found both cameras (they are under observation.images.*)
+    assert sorted(k for k in seen if k.startswith("video/observation")) == sorted(
+        [f"video/{KEY_IMAGE}", f"video/{KEY_CONTEXT}"])
+    out = tmp_path / "back"
+    report = convert_lerobot(video, ConvertSpec(domain="two-block"), out, image_key=KEY_IMAGE,
+                             context_key=KEY_CONTEXT)
+    assert report.written == 1
+    ep = read_episode(next(out.glob("*.mcap")))
+    mine = ep.frames
+    theirs = seen[f"video/{KEY_IMAGE}"][seen["video/episode_index"] == ep.facts.extra[
+        "episode_index"]]
+    # the same AV1 stream decoded by OpenCV here and by lerobot (pyav/torchcodec) there:
+    # equal up to the YUV -> RGB conversion of each decoder
+    assert mine.shape == theirs.shape == (3, 64, 64, 3)
+    assert np.abs(mine.astype(int) - theirs).mean() < 2.0
+    src = DatasetIndex.open(dataset)
+    acts = np.stack([src.column(c) for c in src.action_columns], 1)
+    e = int(np.flatnonzero(src.column("stream", "episodes") == STREAM_EXECUTION)[0])
+    np.testing.assert_allclose(ep.actions, acts[src.frame_rows(e)][:3], rtol=1e-6)

@@ -1,6 +1,8 @@
 """Load a vpa LeRobot export with the real lerobot and write what it sees to an .npz.
 
     HF_HUB_OFFLINE=1 .venv-lerobot/bin/python tools/interop/lerobot_load.py EXPORT OUT.npz
+    HF_HUB_OFFLINE=1 .venv-lerobot/bin/python tools/interop/lerobot_load.py EXPORT OUT.npz \
+        --to-video VIDEO_DIR      # also lerobot's image-to-video conversion of the export
 
 Runs in the interop environment of ``make interop-lerobot`` (lerobot 0.6.1, Python 3.12), not
 in vpa's: it imports lerobot, datasets and torch only. It reads every frame through
@@ -27,8 +29,30 @@ def to_uint8(chw: object) -> np.ndarray:
     return np.rint(x * 255.0).astype(np.uint8).transpose(1, 2, 0)
 
 
+def to_video(root: Path, dest: Path) -> dict[str, np.ndarray]:
+    """Convert the export with lerobot's own image-to-video tool into ``dest``, then read the
+    video dataset back with lerobot: its frames by camera, episode and frame index."""
+    from lerobot.datasets.dataset_tools import convert_image_to_video_dataset
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    video = convert_image_to_video_dataset(LeRobotDataset("vpa/export", root=root),
+                                           output_dir=dest, repo_id="vpa/export_video",
+                                           num_workers=1)
+    video = LeRobotDataset("vpa/export_video", root=dest)
+    out: dict[str, list[np.ndarray]] = {f"video/{k}": [] for k in video.meta.video_keys}
+    out["video/episode_index"], out["video/frame_index"] = [], []
+    for i in range(len(video)):
+        item = video[i]
+        for k in video.meta.video_keys:
+            out[f"video/{k}"].append(to_uint8(item[k]))
+        out["video/episode_index"].append(np.asarray(int(item["episode_index"])))
+        out["video/frame_index"].append(np.asarray(int(item["frame_index"])))
+    return {k: np.stack(v) for k, v in out.items()}
+
+
 def main() -> int:
     root, out = Path(sys.argv[1]), Path(sys.argv[2])
+    video_dir = Path(sys.argv[4]) if len(sys.argv) > 4 and sys.argv[3] == "--to-video" else None
     # by name: the repository has a datasets/ folder that a static checker would take for it
     datasets = importlib.import_module("datasets")
     import lerobot
@@ -62,6 +86,8 @@ def main() -> int:
     arrays["streamed"] = np.stack([streamed[i] for i in sorted(streamed)])
     arrays.update(actions=np.stack(actions), episode_index=np.array(ep_index),
                   frame_index=np.array(frame_index))
+    if video_dir is not None:
+        arrays.update(to_video(root, video_dir))
     arrays["report"] = np.array(json.dumps({
         "lerobot": lerobot.__version__, "datasets": datasets.__version__,
         "num_frames": ds.num_frames, "num_episodes": ds.num_episodes,
