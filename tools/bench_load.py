@@ -166,18 +166,6 @@ def write_dataset(folder: Path, frames: np.ndarray, actions: np.ndarray, length:
 
 # --- (a) cold ------------------------------------------------------------------------------------
 
-def best_cpu(fns: dict[str, Callable[[], Any]], repeat: int) -> dict[str, float]:
-    """Best CPU time (this process) of each function, taking turns: what one core gives when
-    other work shares it (wall time then counts the waits too)."""
-    times: dict[str, list[float]] = {k: [] for k in fns}
-    for _ in range(repeat):
-        for k, fn in fns.items():
-            t = time.process_time()
-            fn()
-            times[k].append(time.process_time() - t)
-    return {k: min(v) for k, v in times.items()}
-
-
 def bench_cold(folder: Path, repeat: int) -> dict[str, Any]:
     files = sorted(folder.glob("*.mcap"))
 
@@ -212,7 +200,8 @@ def bench_cold(folder: Path, repeat: int) -> dict[str, Any]:
     n = sum(len(f) for f in frames)
     t = best_interleaved({"decode": decode_all, "scanned": decode_scanned, "scan": scan_all,
                           "chunks": chunks_all}, repeat)
-    cpu = best_cpu({"decode": decode_all, "scanned": decode_scanned}, repeat)
+    cpu = best_interleaved({"decode": decode_all, "scanned": decode_scanned}, repeat,
+                           clock=time.process_time)
     t_log, _ = best(log_layer_frames, repeat)
     t_batch, samples = best(decode_and_batch, repeat)
     prof = cProfile.Profile()
@@ -295,7 +284,7 @@ def bench_decode_options(frames: np.ndarray, repeat: int) -> dict[str, Any]:
         "raw_zstd": partial(raw_chunks, zstd_chunks, zstd.decompress)}
     libdeflate_up()
     assert np.array_equal(out, frames)
-    t = best_cpu(fns, repeat)
+    t = best_interleaved(fns, repeat, clock=time.process_time)
     size = {"png_opencv": sum(map(len, pngs)) / n, "raw_lz4": sum(map(len, lz4_chunks)) / n,
             "raw_zstd": sum(map(len, zstd_chunks)) / n}
     size["png_zlib_up"] = size["png_libdeflate_up"] = size["png_opencv"]
