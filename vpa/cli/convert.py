@@ -26,6 +26,7 @@ from vpa.errors import ConvertError
 from vpa.ingest.convert import ConvertReport
 from vpa.ingest.convert_spec import ConvertSpec
 from vpa.log.inspect import format_sync
+from vpa.parallel import add_ray_argument
 
 NAME = "convert"
 HELP = ("Import ROS1/ROS2 bags, videos (file or camera) or LeRobot v3 datasets as episodes of "
@@ -68,6 +69,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     rb.add_argument("--workers", type=int,
                     help="threads decoding/preprocessing images while the bag is read "
                          "(default: the cores but one, 1 to 4; 0: none)")
+    add_ray_argument(rb)
     rb.add_argument("--list-topics", action="store_true",
                     help="print each bag's topics, types, counts and what they can serve as "
                          "(image / action / numbers); convert nothing")
@@ -154,6 +156,8 @@ def run(args: argparse.Namespace) -> int:
     if args.out is None:
         raise ConvertError("--out DIR is required (the dataset folder to write)")
     spec = resolve_spec(args)
+    if args.kind == "rosbag" and args.ray is not None:
+        return _convert_on_ray(args, spec)
     unit = "msg" if args.kind == "rosbag" else "frame"
     with tqdm(unit=unit, disable=None, file=sys.stderr, leave=False) as bar:
         if args.kind == "rosbag":
@@ -203,4 +207,19 @@ def _run_lerobot(args: argparse.Namespace) -> int:
                                  action_key=None if args.no_actions else args.action_key,
                                  context_key=args.context_key, progress=bar.update)
     print(json.dumps(report.to_dict(), indent=2) if args.json else _summary(report))
+    return 0
+
+
+def _convert_on_ray(args: argparse.Namespace, spec: ConvertSpec) -> int:
+    """One Ray task per bag; the bar counts bags."""
+    from vpa.ingest.distributed import convert_rosbags_on
+    from vpa.parallel import make_backend, progress_bar
+
+    with make_backend(ray=args.ray) as backend, \
+            progress_bar(len(args.bags), "convert", "bag", None) as bar:
+        report = convert_rosbags_on(backend, args.bags, spec, args.out, workers=args.workers,
+                                    on_bag=lambda r: bar.update(1))
+        where = backend.describe()
+    print(json.dumps({**report.to_dict(), "cluster": where}, indent=2) if args.json
+          else f"{_summary(report)}\non {where}")
     return 0

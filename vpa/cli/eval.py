@@ -17,6 +17,7 @@ import sys
 from vpa.cli._options import add_flags, add_set, flag_values
 from vpa.evaluate.config import EvalConfig
 from vpa.evaluate.methods import split_methods
+from vpa.parallel import add_ray_argument
 
 NAME = "eval"
 HELP = ("run a task suite with each method (vpa, vpa:hand, inverse-only, batch-rl:...), log "
@@ -61,6 +62,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--check-suite", metavar="SUITE",
                    help="check a suite's constraints (and with --dataset, that it is unseen)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
+    add_ray_argument(p)
 
 
 def _make_suite(args: argparse.Namespace) -> int:
@@ -126,9 +128,14 @@ def run(args: argparse.Namespace) -> int:
     if args.no_figure:
         values["figure"] = False
     cfg = EvalConfig.from_dict(values).override(args.set)
-    result = evaluate(cfg, progress=None if not args.json else False)
+    from vpa.parallel import Serial, make_backend
+
+    with make_backend(ray=args.ray) as backend:
+        result = evaluate(cfg, progress=None if not args.json else False,
+                          backend=None if isinstance(backend, Serial) else backend)
+        where = backend.describe()
     if args.json:
-        print(json.dumps({"ran": result.ran, "skipped": result.skipped,
+        print(json.dumps({"ran": result.ran, "skipped": result.skipped, "cluster": where,
                           "seconds": round(result.seconds, 3),
                           "paths": {k: str(v) for k, v in result.paths.items()},
                           "configurations": result.configurations,
@@ -138,7 +145,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"configuration of {name}: {line}", file=sys.stderr)
         print(result.report.markdown())
         print(f"ran {result.ran} execution(s), {result.skipped} already logged, in "
-              f"{result.seconds:.1f} s", file=sys.stderr)
+              f"{result.seconds:.1f} s on {where}", file=sys.stderr)
         for kind, path in result.paths.items():
             print(f"{kind}: {path}", file=sys.stderr)
     return 0

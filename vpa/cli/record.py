@@ -6,6 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
+from vpa.parallel import add_ray_argument
+
 NAME = "record"
 HELP = "record episodes from a recorder spec (recorders/*.toml) into a dataset folder"
 
@@ -24,6 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="worker processes, one pybullet client each (default: 1)")
     parser.add_argument("--seed", type=int, default=None,
                         help="spec seed (default: the spec's [record] seed)")
+    add_ray_argument(parser)
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -36,8 +39,14 @@ def run(args: argparse.Namespace) -> int:
 
     spec = load_spec(args.spec).with_overrides(episodes=args.episodes, seed=args.seed)
     out = args.out if args.out is not None else DEFAULT_ROOT / spec.domain
-    summary = record(spec, out, workers=args.workers,
-                     progress=False if args.no_progress else None)
+    progress = False if args.no_progress else None
+    if args.ray is not None:
+        from vpa.parallel import make_backend
+
+        with make_backend(ray=args.ray) as backend:
+            summary = record(spec, out, progress=progress, backend=backend)
+    else:
+        summary = record(spec, out, workers=args.workers, progress=progress)
     if args.json:
         print(json.dumps(summary.to_dict(), sort_keys=True))
     else:

@@ -33,7 +33,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from vpa.act.config import ActConfig
 from vpa.act.task import Task
@@ -47,6 +47,9 @@ from vpa.evaluate.methods import INVERSE_ONLY, VPA, Method, paper_planner
 from vpa.evaluate.report import EXECUTIONS_DIR, Report, build_report, write_report
 from vpa.evaluate.suites import Suite, load_suite
 from vpa.log.dataset import list_episodes, list_partials
+
+if TYPE_CHECKING:
+    from vpa.parallel import Backend
 
 EVAL_JSON = "eval.json"
 ABORTED_DIR = "aborted"
@@ -272,12 +275,15 @@ class _Runner:
                         episode_id=job.episode_id, extra=extra)
 
 
-def evaluate(cfg: EvalConfig, *, progress: bool | None = None) -> EvalResult:
+def evaluate(cfg: EvalConfig, *, progress: bool | None = None,
+             backend: Backend | None = None) -> EvalResult:
     """Run a suite with every method (skipping executions already logged), then report.
 
     Args:
         cfg: the evaluation.
         progress: show a progress bar on stderr (None: only on a terminal).
+        backend: run one task per suite task there (e.g. Ray; see
+            :mod:`vpa.evaluate.distributed`) instead of in this process.
 
     Returns:
         The report (computed from the episodes of the run folder) and what was run.
@@ -315,7 +321,11 @@ def evaluate(cfg: EvalConfig, *, progress: bool | None = None) -> EvalResult:
     with tqdm(total=len(jobs), initial=len(jobs) - len(todo), unit="run",
               desc=f"eval {suite.name}", file=sys.stderr, disable=None if progress is None
               else not progress, dynamic_ncols=True) as bar:
-        for i, job in enumerate(todo):
+        if backend is not None:
+            from vpa.evaluate.distributed import run_jobs
+
+            run_jobs(backend, cfg, executions, out / ABORTED_DIR, suite.domain, todo, bar)
+        for i, job in enumerate(todo if backend is None else ()):
             bar.set_postfix_str(f"{job.task.task_id} {job.method.name}", refresh=True)
             result = runner.run(job)
             _check_logged(result, job)

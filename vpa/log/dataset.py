@@ -7,6 +7,7 @@ ignored.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from vpa.constants import EPISODE_SUFFIX, PARTIAL_SUFFIX
@@ -30,3 +31,17 @@ def list_partials(folder: str | Path) -> list[Path]:
     """Unfinished (``.partial``) recordings of a dataset folder, sorted by name."""
     return sorted(q for q in _folder(folder).iterdir()
                   if q.name.endswith(PARTIAL_SUFFIX) and q.is_file())
+
+
+def move_aside(path: Path, aside: Path) -> Path:
+    """Move a file (a killed run's ``.partial``) into folder ``aside``, never overwriting.
+
+    Returns:
+        Its new path (``NAME``, or ``NAME.1``, ``NAME.2``, ... when taken).
+    """
+    aside.mkdir(parents=True, exist_ok=True)
+    target, n = aside / path.name, 1
+    while target.exists():
+        target, n = aside / f"{path.name}.{n}", n + 1
+    os.replace(path, target)
+    return target

@@ -23,7 +23,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from vpa import errors
 from vpa.errors import LogWriteError, VpaError
@@ -35,6 +35,9 @@ from vpa.record.episode import (
     signals_deferred,
 )
 from vpa.record.spec import RecorderSpec, check_env
+
+if TYPE_CHECKING:
+    from vpa.parallel import Backend
 
 _POLL_S = 0.2
 _STOP_GRACE_S = 3.0  # a stopped worker aborts its episode within one step
@@ -57,6 +60,7 @@ class RecordSummary:
         workers: worker count.
         interrupted: the run was stopped before finishing every episode.
         episode_ids: ids of the finished episodes, by index.
+        cluster: where the episodes were recorded, when on a :mod:`vpa.parallel` backend.
     """
 
     spec: str
@@ -73,6 +77,7 @@ class RecordSummary:
     workers: int
     interrupted: bool = False
     episode_ids: tuple[str, ...] = field(default=(), repr=False)
+    cluster: str = ""
 
     @property
     def transitions_per_s(self) -> float:
@@ -88,7 +93,7 @@ class RecordSummary:
                 "seconds": round(self.seconds, 3),
                 "transitions_per_s": round(self.transitions_per_s, 1),
                 "workers": self.workers, "interrupted": self.interrupted,
-                "episode_ids": list(self.episode_ids)}
+                "episode_ids": list(self.episode_ids), "cluster": self.cluster}
 
     def lines(self) -> list[str]:
         """Human-readable summary."""
@@ -98,7 +103,8 @@ class RecordSummary:
                 f"{self.domain} ({self.spec}, seed {self.seed}) in {self.folder}",
                 f"{self.transitions} transitions, {self.frames} frames, {mib:.2f} MiB, "
                 f"{self.seconds:.1f} s, {self.transitions_per_s:.0f} transitions/s "
-                f"({self.workers} worker{'s' if self.workers > 1 else ''})"]
+                f"({self.workers} worker{'s' if self.workers > 1 else ''}"
+                + (f" on {self.cluster})" if self.cluster else ")")]
 
 
 # --- the work loop, shared by the in-process path and the worker processes ------------------
@@ -208,7 +214,8 @@ def _sigterm_as_interrupt() -> Iterator[None]:
 
 def record(spec: RecorderSpec, folder: str | Path, *, workers: int = 1,
            progress: bool | None = None,
-           on_episode: Callable[[EpisodeResult], None] | None = None) -> RecordSummary:
+           on_episode: Callable[[EpisodeResult], None] | None = None,
+           backend: Backend | None = None) -> RecordSummary:
     """Record ``spec.episodes`` new episodes of ``spec`` into ``folder``.
 
     Args:
@@ -217,6 +224,8 @@ def record(spec: RecorderSpec, folder: str | Path, *, workers: int = 1,
         workers: worker processes; 1 records in this process.
         progress: show a tqdm bar on stderr (None: only on a terminal).
         on_episode: called with every finished episode (in this process).
+        backend: run one task per episode there instead (e.g. Ray; ``workers`` is then
+            unused; see :mod:`vpa.record.distributed`).
 
     Returns:
         The summary. A run stopped by Ctrl-C/SIGTERM returns it with ``interrupted`` set
@@ -229,6 +238,10 @@ def record(spec: RecorderSpec, folder: str | Path, *, workers: int = 1,
     """
     from tqdm import tqdm
 
+    if backend is not None:
+        from vpa.record.distributed import record_on
+
+        return record_on(backend, spec, folder, progress=progress, on_episode=on_episode)
     if workers < 1:
         raise errors.SpecError(f"--workers {workers}: must be >= 1")
     out = Path(folder)

@@ -1,0 +1,79 @@
+"""Bag conversion as one task per bag, on a :mod:`vpa.parallel` backend (Ray, a pool).
+
+    with make_backend(ray="local") as backend:
+        report = convert_rosbags_on(backend, ["a.bag", "b.bag"], spec, "datasets/rope")
+
+Episode ids come from content (:mod:`vpa.ingest.convert`), so a bag converted on any worker
+gives the episodes :func:`~vpa.ingest.rosbag.convert_rosbag` gives in this process; the
+report lists them in bag order. A task whose worker died runs again: publishing replaces the
+``.partial`` a killed conversion of the same episode left.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from vpa.ingest.convert import ConvertReport, prepare_out
+from vpa.ingest.convert_spec import ConvertSpec
+from vpa.parallel import Backend
+
+
+@dataclass(frozen=True)
+class BagTask:
+    """One bag to convert into a dataset folder."""
+
+    bag: str
+    spec: ConvertSpec
+    out: str
+    threads: int
+
+
+def convert_task(task: BagTask, attempt: int) -> ConvertReport:
+    """Convert one bag (runs on a worker); a rerun of a dead attempt needs nothing cleared."""
+    from vpa.ingest.rosbag import convert_rosbag
+
+    return convert_rosbag([task.bag], task.spec, task.out, workers=task.threads)
+
+
+def convert_rosbags_on(backend: Backend, bags: Sequence[str | Path], spec: ConvertSpec,
+                       out: str | Path, *, workers: int = 1,
+                       on_bag: Callable[[ConvertReport], None] | None = None) -> ConvertReport:
+    """Convert bags into episodes in ``out``, one backend task per bag.
+
+    Args:
+        backend: where the tasks run.
+        bags: the bags (as :func:`~vpa.ingest.rosbag.convert_rosbag` takes them).
+        spec: the conversion spec.
+        out: the dataset folder (created if missing; every worker must reach it).
+        workers: image-decoding threads inside each task.
+        on_bag: called with each bag's report as its task completes.
+
+    Returns:
+        The reports of every bag, merged in bag order.
+
+    Raises:
+        SpecError: the spec maps no image topic.
+        ConvertError: bad input in a bag (the first error met).
+    """
+    from vpa.errors import SpecError
+
+    if not spec.topics.image:
+        raise SpecError("no image topic: set [topics] image in the spec or pass --image-topic")
+    folder = prepare_out(out)
+    tasks = [BagTask(str(b), spec, str(folder), max(0, workers)) for b in bags]
+    reports: dict[int, ConvertReport] = {}
+    for i, report in backend.map(convert_task, tasks):
+        reports[i] = report
+        if on_bag is not None:
+            on_bag(report)
+    merged = ConvertReport(out=str(folder))
+    for i in range(len(tasks)):
+        r = reports[i]
+        merged.sources += r.sources
+        merged.episodes += r.episodes
+        merged.too_short += r.too_short
+        merged.frames += r.frames
+        merged.messages += r.messages
+    return merged
