@@ -4,7 +4,7 @@ PY ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup demo test test-viewer lint clean interop-lerobot
+.PHONY: setup demo test test-viewer test-scale lint clean interop-lerobot
 
 $(BIN)/vpa: pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -26,6 +26,11 @@ test: setup
 test-viewer: setup
 	$(BIN)/pip install -q -e '.[shots]'
 	$(BIN)/python -m pytest -q -m viewer tests/tools/test_screenshot_replay.py
+
+# Ray and object-storage tests: the ray and s3 extras, a local Ray instance, a local S3 server.
+test-scale: setup
+	$(BIN)/pip install -q -e '.[dev,ray]'
+	$(BIN)/python -m pytest -q -m ray
 
 lint: setup
 	$(BIN)/ruff check vpa tests tools

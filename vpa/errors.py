@@ -53,3 +53,7 @@ class PlanError(VpaError):
 
 class ReplayError(VpaError):
     """An episode or dataset cannot be replayed."""
+
+
+class ClusterError(VpaError):
+    """An execution backend (a local pool, Ray) cannot start, or its workers keep dying."""

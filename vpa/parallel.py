@@ -24,7 +24,7 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from types import TracebackType
 from typing import Any, TypeVar
 
-from vpa.errors import VpaError
+from vpa.errors import ClusterError
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -34,10 +34,6 @@ RAY_INSTALL = "pip install -e '.[ray]'"
 LOCAL = "local"  # `--ray` without an address: start a local Ray instance
 LOCAL_RAY_CPUS = 2
 DEFAULT_RETRIES = 3  # attempts after a dead worker, per item
-
-
-class ClusterError(VpaError):
-    """The execution backend cannot start or lost more workers than it retries."""
 
 
 class Backend:
