@@ -30,7 +30,7 @@ test-viewer: setup
 # Ray and object-storage tests: the ray and s3 extras, a local Ray instance, a local S3 server.
 test-scale: setup
 	$(BIN)/pip install -q -e '.[dev,ray]'
-	$(BIN)/python -m pytest -q -m ray
+	$(BIN)/python -m pytest -q -m 'ray or distributed'
 
 lint: setup
 	$(BIN)/ruff check vpa tests tools

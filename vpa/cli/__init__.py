@@ -45,6 +45,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``vpa`` command; returns the exit code."""
     parser, commands = make_parser()
     args = parser.parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)  # a command may relaunch itself
     if not args.command:
         parser.print_help()
         return 2

@@ -208,9 +208,39 @@ def n_params(module: nn.Module) -> int:
     return sum(p.numel() for p in module.parameters() if p.requires_grad)
 
 
+_NOISE_SHARD: tuple[int, int] | None = None  # (rank, processes) inside noise_shard()
+
+
+@contextlib.contextmanager
+def noise_shard(rank: int, size: int) -> Iterator[None]:
+    """Within the block, batch noise is drawn for the global batch and sliced to this rank.
+
+    A training step on process ``rank`` of ``size`` holds rows ``[rank*B, (rank+1)*B)`` of a
+    global batch of ``size*B``; drawing the global batch's noise and keeping those rows gives
+    each row the noise it gets in one process, so N processes train as one does.
+    """
+    global _NOISE_SHARD
+    saved, _NOISE_SHARD = _NOISE_SHARD, (rank, size) if size > 1 else None
+    try:
+        yield
+    finally:
+        _NOISE_SHARD = saved
+
+
+def current_noise_shard() -> tuple[int, int] | None:
+    """(rank, processes) inside :func:`noise_shard`, else None."""
+    return _NOISE_SHARD
+
+
 def standard_normal(shape: Sequence[int], like: Tensor, generator: Rng) -> Tensor:
-    """N(0, I) noise of ``shape`` on ``like``'s device and dtype."""
-    return torch.randn(*shape, generator=generator, device=like.device, dtype=like.dtype)
+    """N(0, I) noise of ``shape`` (dim 0: the batch) on ``like``'s device and dtype."""
+    if _NOISE_SHARD is None or not shape:
+        return torch.randn(*shape, generator=generator, device=like.device, dtype=like.dtype)
+    rank, size = _NOISE_SHARD
+    b = shape[0]
+    full = torch.randn(b * size, *shape[1:], generator=generator, device=like.device,
+                       dtype=like.dtype)
+    return full[rank * b:(rank + 1) * b]
 
 
 @contextlib.contextmanager

@@ -122,7 +122,8 @@ class TrainData:
 
     def batches(self, kind: str, split: str, batch_size: int, rng: np.random.Generator, *,
                 max_batches: int = 0, device: torch.device | None = None,
-                context: bool = True, prefetch: int = 2) -> Iterator[dict[str, Tensor]]:
+                context: bool = True, prefetch: int = 2,
+                shard: Any = None) -> Iterator[dict[str, Tensor]]:
         """Shuffled batches of one epoch (the last one may be smaller).
 
         Args:
@@ -136,6 +137,8 @@ class TrainData:
                 do not read them save a third image gather per batch.
             prefetch: batches a background thread prepares ahead while the model computes
                 (0: none). The batches and their order do not depend on it.
+            shard: a :class:`vpa.train.distributed.World`: yield this rank's contiguous
+                share of each batch (the distributed sampler; None: whole batches).
 
         Raises:
             DatasetError: ``kind`` is unknown.
@@ -143,16 +146,22 @@ class TrainData:
         if (kind, split) not in self._sets:
             raise DatasetError(f"unknown sample set {kind!r}/{split!r}")
         made = self._batches(self._sets[(kind, split)], kind, split, batch_size, rng,
-                             max_batches, device, context)
+                             max_batches, device, context, shard)
         return _prefetched(made, prefetch) if prefetch > 0 else made
 
     def _batches(self, s: SampleSet, kind: str, split: str, batch_size: int,
                  rng: np.random.Generator, max_batches: int, device: torch.device | None,
-                 context: bool) -> Iterator[dict[str, Tensor]]:
+                 context: bool, shard: Any) -> Iterator[dict[str, Tensor]]:
         order = rng.permutation(len(s))
         n = self.num_batches(kind, split, batch_size, max_batches)
         for b in range(n):
             idx = np.sort(order[b * batch_size:(b + 1) * batch_size])
+            if shard is not None:
+                from vpa.train.distributed import shard_rows
+
+                idx = shard_rows(idx, shard)
+                if not len(idx):
+                    break
             # o and o' in one gather and one conversion: (2B, C, H, W), split into two views
             both = self._images(self.frames, np.concatenate([s.frame[idx], s.next_frame[idx]]),
                                 device)

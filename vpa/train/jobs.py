@@ -57,6 +57,8 @@ class Job(ABC):
         overrides = self.default_overrides()
         overrides.update(cfg.net.to_dict())
         self.model: nn.Module = make_model(self.name, cfg.preset, **overrides).to(device)
+        #: the model under DistributedDataParallel when training on several processes
+        self.ddp: nn.Module | None = None
 
     def check_data(self) -> None:  # noqa: B027 - optional hook
         """Raise TrainError when the dataset lacks what the model needs."""
@@ -77,13 +79,20 @@ class Job(ABC):
     def _adam(self, params: Iterator[nn.Parameter]) -> torch.optim.Optimizer:
         return torch.optim.Adam(params, lr=self.cfg.lr, betas=(self.cfg.beta1, self.cfg.beta2))
 
-    def batches(self, split: str, epoch: int) -> Iterator[dict[str, Tensor]]:
-        """Batches of one epoch of ``split``, in an order fixed by (seed, epoch)."""
+    def batches(self, split: str, epoch: int, shard: Any = None) -> Iterator[dict[str, Tensor]]:
+        """Batches of one epoch of ``split``, in an order fixed by (seed, epoch).
+
+        ``shard``: a :class:`vpa.train.distributed.World`; this rank's share of each batch.
+        """
         rng = np.random.default_rng([self.cfg.seed, epoch, 0 if split == "train" else 1])
         cap = self.cfg.max_steps_per_epoch if split == "train" else 0
         yield from self.data.batches(self.samples_kind, split, self.cfg.batch_size, rng,
                                      max_batches=cap, device=self.device,
-                                     context=self.needs_context)
+                                     context=self.needs_context, shard=shard)
+
+    def losses(self, fn: Any, batch: dict[str, Tensor], **kw: Any) -> Any:
+        """``fn(model, batch, **kw)``, through DistributedDataParallel when there is one."""
+        return fn(self.model, batch, **kw) if self.ddp is None else self.ddp(fn, batch, **kw)
 
     @property
     def needs_context(self) -> bool:
@@ -108,9 +117,9 @@ class Job(ABC):
         return {}
 
 
-def _single_step(model: nn.Module, loss_fn: Any, batch: dict[str, Tensor],
+def _single_step(job: Job, loss_fn: Any, batch: dict[str, Tensor],
                  opt: torch.optim.Optimizer, **kw: Any) -> dict[str, float]:
-    out = loss_fn(model, batch, **kw)
+    out = job.losses(loss_fn, batch, **kw)
     opt.zero_grad(set_to_none=True)
     out["loss"].backward()
     opt.step()
@@ -177,13 +186,12 @@ class CiganJob(Job):
 
     def step(self, batch: dict[str, Tensor], opt: dict[str, torch.optim.Optimizer], epoch: int,
              gen: torch.Generator) -> dict[str, float]:
-        m = self.model
         # --- algorithm: one D update on real vs generated pairs, then one G/Q/T update ----
-        d = cigan_mod.d_loss(m, batch, epoch=epoch, generator=gen)  # type: ignore[arg-type]
+        d = self.losses(cigan_mod.d_loss, batch, epoch=epoch, generator=gen)
         opt["d"].zero_grad(set_to_none=True)
         d["loss"].backward()
         opt["d"].step()
-        g = cigan_mod.g_loss(m, batch, epoch=epoch, generator=gen)  # type: ignore[arg-type]
+        g = self.losses(cigan_mod.g_loss, batch, epoch=epoch, generator=gen)
         opt["g"].zero_grad(set_to_none=True)
         g["loss"].backward()
         opt["g"].step()
@@ -374,7 +382,7 @@ class InverseJob(_WithCigan):
     def step(self, batch: dict[str, Tensor], opt: dict[str, torch.optim.Optimizer], epoch: int,
              gen: torch.Generator) -> dict[str, float]:
         batch = self._with_symmetries(self._with_imagined_targets(batch, gen), gen)
-        return _single_step(self.model, inv_mod.losses, batch, opt["main"])
+        return _single_step(self, inv_mod.losses, batch, opt["main"])
 
     @torch.no_grad()
     def evaluate(self, epoch: int, gen: torch.Generator) -> dict[str, float]:
@@ -443,7 +451,7 @@ class ClassifierJob(_WithCigan):
 
     def step(self, batch: dict[str, Tensor], opt: dict[str, torch.optim.Optimizer], epoch: int,
              gen: torch.Generator) -> dict[str, float]:
-        return _single_step(self.model, clf_mod.losses, self._with_generated(batch, gen),
+        return _single_step(self, clf_mod.losses, self._with_generated(batch, gen),
                             opt["main"], generator=gen)
 
     @torch.no_grad()
@@ -496,7 +504,7 @@ class VaeJob(Job):
 
     def step(self, batch: dict[str, Tensor], opt: dict[str, torch.optim.Optimizer], epoch: int,
              gen: torch.Generator) -> dict[str, float]:
-        return _single_step(self.model, vae_mod.losses, batch, opt["main"], generator=gen)
+        return _single_step(self, vae_mod.losses, batch, opt["main"], generator=gen)
 
     @torch.no_grad()
     def evaluate(self, epoch: int, gen: torch.Generator) -> dict[str, float]:

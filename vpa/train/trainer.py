@@ -27,9 +27,11 @@ import torch
 from vpa import __version__
 from vpa.config import Config, describe_difference
 from vpa.errors import RunMismatchError, SpecError, TrainError, VpaError
-from vpa.train import artifacts, checkpoint
+from vpa.models.common import noise_shard
+from vpa.train import artifacts, checkpoint, distributed
 from vpa.train.batches import TrainData, load_train_data
 from vpa.train.config import TrainConfig
+from vpa.train.distributed import World
 from vpa.train.jobs import Job, check_job, make_job
 
 
@@ -148,6 +150,9 @@ def train(cfg: TrainConfig, *, progress: bool = True, data: TrainData | None = N
         progress: show a progress bar (stderr).
         data: preloaded data (tests); loaded from ``cfg.dataset`` otherwise.
 
+    Under torchrun (``WORLD_SIZE`` > 1) every process calls this; they train one model with
+    DistributedDataParallel and rank 0 writes the run (see :mod:`vpa.train.distributed`).
+
     Returns:
         The run's result.
 
@@ -162,24 +167,37 @@ def train(cfg: TrainConfig, *, progress: bool = True, data: TrainData | None = N
     if run.exists() and any(run.iterdir()) and not (run / "config.json").is_file():
         raise TrainError(f"{run} exists and is not a vpa run (no config.json); choose another "
                          "--out")
-    resuming = (run / "config.json").is_file()
-    if resuming:
-        _check_resume(run, cfg)
-    device = _device(cfg.device)
+    world = distributed.world_from_env()
+    distributed.check_batch(cfg.batch_size, world)
+    device = distributed.setup(_device(cfg.device), world)
     threads_before = torch.get_num_threads()
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
     try:
-        return _train(cfg, run, resuming, device, progress, data)
+        resuming = (run / "config.json").is_file()
+        distributed.barrier(world)  # every rank looked before rank 0 writes
+        if resuming:
+            _check_resume(run, cfg)
+        if cfg.threads:
+            torch.set_num_threads(cfg.threads)
+        return _train(cfg, run, resuming, device, progress and world.is_main, data, world)
     finally:
         torch.set_num_threads(threads_before)
+        distributed.teardown(world)
 
 
 def _train(cfg: TrainConfig, run: Path, resuming: bool, device: torch.device, progress: bool,
-           data: TrainData | None) -> Result:
-    data = data or load_train_data(cfg.dataset, seed=cfg.seed, val_fraction=cfg.val_fraction)
+           data: TrainData | None, world: World) -> Result:
+    if data is None:
+        if not world.is_main:  # rank 0 builds or updates the index first
+            distributed.barrier(world)
+        data = load_train_data(cfg.dataset, seed=cfg.seed, val_fraction=cfg.val_fraction)
+        if world.is_main:
+            distributed.barrier(world)
     torch.manual_seed(cfg.seed)  # model initialisation
     job = make_job(cfg, data, device)
+    if world.distributed:
+        job.model = distributed.shard_dropout(
+            distributed.synchronise_batchnorm(job.model))
+        job.ddp = distributed.wrap(job.model, device)
     optimizers = job.optimizers()
     start_epoch, step = 0, 0
     last = run / checkpoint.CKPT_DIR / checkpoint.LAST
@@ -196,30 +214,24 @@ def _train(cfg: TrainConfig, run: Path, resuming: bool, device: torch.device, pr
             raise TrainError(f"{last} does not fit this job ({exc}); choose another --out") from exc
         start_epoch, step = int(payload["epoch"]) + 1, int(payload["step"])
     first_step = step
-    run.mkdir(parents=True, exist_ok=True)
-    _write_json(run / "config.json", cfg.to_dict())
-    _write_json(run / "model.json", {"name": cfg.registry_name,
-                                     "config": job.model.config.to_dict()})  # type: ignore
-    _write_json(run / "provenance.json", {
-        "vpa_version": __version__, "seed": cfg.seed, "dataset": str(cfg.dataset),
-        "index_hash": data.index_hash, "domain": data.domain,
-        "train_episodes": data.episode_ids("train"), "val_episodes": data.episode_ids("val"),
-        "samples": {"train": data.count(job.samples_kind, "train"),
-                    "val": data.count(job.samples_kind, "val")},
-        **job.provenance(),
-    })
+    main = world.is_main
+    if main:
+        _write_run_files(run, cfg, job, data)
     metrics = artifacts.MetricsLog(run / "metrics.parquet")
     t0 = time.perf_counter()
     wait = compute = 0.0
     final: dict[str, float] = {}
     for epoch in range(start_epoch, cfg.epochs):
-        wait_e, compute_e, step = _epoch(job, optimizers, epoch, step, metrics, progress, cfg)
+        wait_e, compute_e, step = _epoch(job, optimizers, epoch, step, metrics, progress, cfg,
+                                         world)
         wait += wait_e
         compute += compute_e
         gen = torch.Generator(device=device).manual_seed(cfg.seed * 7919 + epoch)
-        final = job.evaluate(epoch, gen)
+        final = job.evaluate(epoch, gen)  # every rank: it recalibrates BatchNorm (model state)
         for k, v in final.items():
             metrics.add(epoch, step, "val", k, v)
+        if not main:
+            continue
         picture = job.samples(epoch, gen)
         if picture is not None:
             artifacts.save_png(run / "samples" / f"epoch_{epoch:03d}.png", picture)
@@ -236,8 +248,26 @@ def _train(cfg: TrainConfig, run: Path, resuming: bool, device: torch.device, pr
                     seconds=time.perf_counter() - t0, final=final,
                     resumed_from_epoch=start_epoch, data_wait_share=wait / total if total else 0.0,
                     steps_per_s=(step - first_step) / total if total else 0.0)
-    _write_json(run / "result.json", result.to_dict())
+    if main:
+        _write_json(run / "result.json", result.to_dict())
+    distributed.barrier(world)  # the run is whole before any rank returns
     return result
+
+
+def _write_run_files(run: Path, cfg: TrainConfig, job: Job, data: TrainData) -> None:
+    """config.json, model.json and provenance.json (rank 0)."""
+    run.mkdir(parents=True, exist_ok=True)
+    _write_json(run / "config.json", cfg.to_dict())
+    _write_json(run / "model.json", {"name": cfg.registry_name,
+                                     "config": job.model.config.to_dict()})  # type: ignore
+    _write_json(run / "provenance.json", {
+        "vpa_version": __version__, "seed": cfg.seed, "dataset": str(cfg.dataset),
+        "index_hash": data.index_hash, "domain": data.domain,
+        "train_episodes": data.episode_ids("train"), "val_episodes": data.episode_ids("val"),
+        "samples": {"train": data.count(job.samples_kind, "train"),
+                    "val": data.count(job.samples_kind, "val")},
+        **job.provenance(),
+    })
 
 
 def _last_val(metrics: artifacts.MetricsLog) -> dict[str, float]:
@@ -252,7 +282,7 @@ def _last_val(metrics: artifacts.MetricsLog) -> dict[str, float]:
 
 
 def _epoch(job: Job, optimizers: dict[str, torch.optim.Optimizer], epoch: int, step: int,
-           metrics: artifacts.MetricsLog, progress: bool, cfg: TrainConfig
+           metrics: artifacts.MetricsLog, progress: bool, cfg: TrainConfig, world: World
            ) -> tuple[float, float, int]:
     """One epoch; returns (seconds waiting for data, seconds computing, global step)."""
     torch.manual_seed(cfg.seed * 1_000_003 + epoch)  # dropout etc.: a function of the epoch
@@ -268,14 +298,15 @@ def _epoch(job: Job, optimizers: dict[str, torch.optim.Optimizer], epoch: int, s
     sums: dict[str, float] = {}
     count = 0
     wait = compute = 0.0
-    it = job.batches("train", epoch)
+    it = job.batches("train", epoch, shard=world if world.distributed else None)
     while True:
         t0 = time.perf_counter()
         batch = next(it, None)
         t1 = time.perf_counter()
         if batch is None:
             break
-        logged = job.step(batch, optimizers, epoch, gen)
+        with noise_shard(world.rank, world.size):
+            logged = distributed.mean_over_ranks(job.step(batch, optimizers, epoch, gen), world)
         t2 = time.perf_counter()
         wait += t1 - t0
         compute += t2 - t1
