@@ -29,8 +29,8 @@ test-viewer: setup
 
 # Ray and object-storage tests: the ray and s3 extras, a local Ray instance, a local S3 server.
 test-scale: setup
-	$(BIN)/pip install -q -e '.[dev,ray]'
-	$(BIN)/python -m pytest -q -m 'ray or distributed'
+	$(BIN)/pip install -q -e '.[dev,ray,s3]'
+	$(BIN)/python -m pytest -q -m 'ray or distributed or s3'
 
 lint: setup
 	$(BIN)/ruff check vpa tests tools

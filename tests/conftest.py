@@ -25,7 +25,8 @@ from vpa.constants import (
 from vpa.log import EpisodeFacts, EpisodeWriter
 
 pytest_plugins = ["support.fixtures",  # the trained debug kits, shared by several folders
-                  "support.ray_kit"]  # the local Ray instance of the `ray` tests
+                  "support.ray_kit",  # the local Ray instance of the `ray` tests
+                  "support.s3_kit"]  # the local S3 server of the `s3` tests
 
 T0_NS = 1_700_000_000_000_000_000  # log time of step 0
 STEP_NS = 100_000_000  # 10 Hz

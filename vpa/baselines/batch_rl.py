@@ -240,10 +240,12 @@ def load_labelled(dataset: str | Path, variant: BatchRLVariant, *, vae: str | Pa
     from vpa.data.build import build_index
     from vpa.data.index import DatasetIndex
     from vpa.errors import DatasetError
+    from vpa.log.remote import dataset_folder
     from vpa.sim import ENV_NAMES, make_env
 
-    build_index(dataset)
-    index = DatasetIndex.open(dataset)
+    folder = dataset_folder(dataset)  # a URI: its local cache
+    build_index(folder)
+    index = DatasetIndex.open(folder)
     nxt = index.column("next_frame")
     labelled = (index.column("has_action").astype(bool) & (nxt >= 0)
                 & (index.column("stream") == STREAM_LABELLED))

@@ -7,7 +7,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 
 from tqdm import tqdm
 
@@ -19,7 +18,8 @@ HELP = ("Build the dataset index (episodes + transitions tables, frame cache, st
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("dataset", type=Path, help="dataset folder of episode files")
+    parser.add_argument("dataset", help="dataset folder of episode files, or a URI "
+                                        "(s3://bucket/prefix: indexed in a local cache)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the train/val split")
     parser.add_argument("--val-fraction", type=float, default=0.1,
                         help="fraction of each stream's episodes held out (default 0.1)")
@@ -30,11 +30,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Exit 0 when the index was written."""
     from vpa.data.build import BuildConfig, build_index  # pyarrow: only when building
+    from vpa.log.remote import dataset_folder
 
     cfg = BuildConfig(seed=args.seed, val_fraction=args.val_fraction)
-    total = len(list_episodes(args.dataset))
+    folder = dataset_folder(args.dataset)
+    total = len(list_episodes(folder))
     with tqdm(total=total, unit="episode", disable=None, file=sys.stderr, leave=False) as bar:
-        report = build_index(args.dataset, config=cfg, full=args.full, progress=bar.update)
+        report = build_index(folder, config=cfg, full=args.full, progress=bar.update)
     if args.json:
         print(json.dumps(report.to_dict(), indent=2))
     else:

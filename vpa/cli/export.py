@@ -16,7 +16,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     lr = sub.add_parser("lerobot", help="LeRobot v3: meta/info.json, meta/episodes, "
                         "meta/stats.json, meta/tasks.parquet, data/chunk-000/file-000.parquet",
                         description="Export to the LeRobot v3 layout (images as PNG bytes).")
-    lr.add_argument("dataset", type=Path, help="dataset folder (run `vpa build` first)")
+    lr.add_argument("dataset", help="dataset folder or URI (run `vpa build` first)")
     lr.add_argument("--out", type=Path, required=True, help="new folder to write")
     lr.add_argument("--fps", type=float, default=10.0, help="frames per second (default 10)")
     lr.add_argument("--task", default="", help="task text of every episode "
@@ -32,9 +32,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Exit 0 when the export was written."""
     from vpa.export.lerobot import export_lerobot
+    from vpa.log.remote import dataset_folder
 
-    report = export_lerobot(args.dataset, args.out, fps=args.fps, task=args.task or None,
-                            streams=args.streams, observations=args.with_observations)
+    report = export_lerobot(dataset_folder(args.dataset), args.out, fps=args.fps,
+                            task=args.task or None, streams=args.streams,
+                            observations=args.with_observations)
     if args.json:
         print(json.dumps(report, indent=2))
     else:

@@ -20,8 +20,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="recorder spec, e.g. recorders/two-block-human.toml")
     parser.add_argument("--episodes", type=int, default=None,
                         help="episodes to add (default: the spec's [record] episodes)")
-    parser.add_argument("--out", type=Path, default=None,
-                        help="dataset folder (default: datasets/<domain>)")
+    parser.add_argument("--out", default=None,
+                        help="dataset folder or URI, e.g. s3://bucket/prefix (default: "
+                             "datasets/<domain>)")
     parser.add_argument("--workers", type=int, default=1,
                         help="worker processes, one pybullet client each (default: 1)")
     parser.add_argument("--seed", type=int, default=None,

@@ -20,7 +20,8 @@ HELP = ("Replay episodes, datasets and executions (beside their plans) in Rerun:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``vpa replay``."""
     parser.add_argument("paths", nargs="+", metavar="PATH",
-                        help="episode files (.mcap, also a .partial) and dataset folders")
+                        help="episode files (.mcap, also a .partial) and dataset folders "
+                             "(also URIs: s3://bucket/prefix)")
     parser.add_argument("--save", type=Path, metavar="OUT.rrd",
                         help="write the recording to this file (replaced if it exists); "
                              "required unless --spawn")
@@ -52,7 +53,10 @@ def run(args: argparse.Namespace) -> int:
     from vpa.replay import ReplayConfig, replay  # imports rerun: only when replaying
 
     ids = tuple(i.strip() for i in args.episodes.split(",") if i.strip())
-    cfg = ReplayConfig(paths=tuple(args.paths), save=args.save, spawn=args.spawn,
+    from vpa.log.remote import dataset_folder, is_uri
+
+    paths = tuple(str(dataset_folder(p)) if is_uri(p) else p for p in args.paths)
+    cfg = ReplayConfig(paths=paths, save=args.save, spawn=args.spawn,
                        episodes=ids, max_tabs=args.max_tabs)
     result = replay(cfg, on_warning=_warn, progress=None if args.json else _progress)
     if args.json:

@@ -14,6 +14,7 @@ the task's, so the episode is published and counted exactly once.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -23,8 +24,15 @@ from typing import Any
 from vpa.constants import EPISODE_SUFFIX, PARTIAL_SUFFIX
 from vpa.errors import LogWriteError
 from vpa.log.dataset import move_aside
+from vpa.log.remote import is_uri, local_path, open_dataset
 from vpa.parallel import Backend, progress_bar
-from vpa.record.episode import EpisodeResult, episode_id, next_index, record_episode
+from vpa.record.episode import (
+    EpisodeResult,
+    episode_id,
+    next_index,
+    parse_episode_id,
+    record_episode,
+)
 from vpa.record.recorder import RecordSummary
 from vpa.record.spec import RecorderSpec, check_env
 
@@ -43,23 +51,53 @@ class EpisodeTask:
 
 
 def record_task(task: EpisodeTask, attempt: int) -> EpisodeResult | None:
-    """Record one episode (runs on a worker); None when another recorder holds its index."""
+    """Record one episode (runs on a worker); None when another recorder holds its index.
+
+    Into a URI (:mod:`vpa.log.remote`) the episode is recorded in the dataset's local cache
+    directory and published by one upload that never overwrites.
+    """
     from vpa.record.policies import make_policy
 
     spec = task.spec
     env = _ENVS.get(spec.sha256)
     if env is None:
         env = _ENVS[spec.sha256] = check_env(spec)
-    if attempt > 0:
-        eid = episode_id(spec.domain, spec.stream, spec.seed, task.index)
-        final = Path(task.folder) / f"{eid}{EPISODE_SUFFIX}"
-        if final.exists():  # the dead attempt published it: it is this task's episode
-            steps = spec.steps_per_episode
-            return EpisodeResult(episode_id=eid, index=task.index, path=str(final),
-                                 transitions=steps, frames=steps + 1,
-                                 size_bytes=final.stat().st_size, seconds=0.0)
-        set_aside_partial(Path(task.folder), eid)
-    return record_episode(env, make_policy(spec.policy), spec, task.folder, task.index)
+    remote = open_dataset(task.folder) if is_uri(task.folder) else None
+    folder = remote.cache if remote is not None else local_path(task.folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    eid = episode_id(spec.domain, spec.stream, spec.seed, task.index)
+    final = folder / f"{eid}{EPISODE_SUFFIX}"
+    if remote is None:
+        if attempt > 0 and final.exists():  # the dead attempt published it: this task's
+            return _published(spec, task.index, eid, str(final), final.stat().st_size)
+        if attempt > 0:
+            set_aside_partial(folder, eid)
+        return record_episode(env, make_policy(spec.policy), spec, folder, task.index)
+    where = f"{remote.uri}/{final.name}"
+    if remote.exists(final.name):  # a dead attempt's upload, or another recorder's
+        return _published(spec, task.index, eid, where, 0) if attempt > 0 else None
+    if final.is_file():  # finished here by a killed attempt or run, never uploaded
+        result: EpisodeResult | None = _published(spec, task.index, eid, str(final),
+                                                  final.stat().st_size)
+    else:
+        if attempt > 0:
+            set_aside_partial(folder, eid)
+        result = record_episode(env, make_policy(spec.policy), spec, folder, task.index)
+    if result is None:
+        return None
+    try:
+        remote.publish(final)
+    except FileExistsError:  # another recorder of this very episode (same content) was first
+        if attempt == 0:
+            return None
+    return dataclasses.replace(result, path=where)
+
+
+def _published(spec: RecorderSpec, index: int, eid: str, path: str,
+               size: int) -> EpisodeResult:
+    steps = spec.steps_per_episode
+    return EpisodeResult(episode_id=eid, index=index, path=path, transitions=steps,
+                         frames=steps + 1, size_bytes=size, seconds=0.0)
 
 
 def set_aside_partial(folder: Path, eid: str) -> Path | None:
@@ -89,7 +127,8 @@ def record_on(backend: Backend, spec: RecorderSpec, folder: str | Path, *,
         LogWriteError: the folder cannot be written.
         VpaError: a task failed (its error), or its worker died too often.
     """
-    out = Path(folder)
+    remote = open_dataset(str(folder)) if is_uri(folder) else None
+    out = remote.cache if remote is not None else local_path(folder)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -97,13 +136,18 @@ def record_on(backend: Backend, spec: RecorderSpec, folder: str | Path, *,
     t0 = time.perf_counter()
     check_env(spec).close()  # fail early, in this process, on bad parameters
     nxt = next_index(out, spec.domain, spec.stream, spec.seed)
+    if remote is not None:  # after the bucket's episodes too
+        ids = [parse_episode_id(n[:-len(EPISODE_SUFFIX)]) for n in remote.listing()]
+        nxt = max([nxt] + [p[3] + 1 for p in ids
+                           if p is not None and p[:3] == (spec.domain, spec.stream, spec.seed)])
+    where = str(folder) if remote is not None else str(out)
     done: list[EpisodeResult] = []
     interrupted = False
     with progress_bar(spec.episodes, spec.name, "ep", progress) as bar:
         try:
             while len(done) < spec.episodes:
                 wanted = spec.episodes - len(done)
-                tasks = [EpisodeTask(spec, str(out), i) for i in range(nxt, nxt + wanted)]
+                tasks = [EpisodeTask(spec, where, i) for i in range(nxt, nxt + wanted)]
                 nxt += wanted
                 for _, result in backend.map(record_task, tasks):
                     if result is None:  # taken by another recorder: another index next round
@@ -116,7 +160,7 @@ def record_on(backend: Backend, spec: RecorderSpec, folder: str | Path, *,
             interrupted = True
     done.sort(key=lambda r: r.index)
     return RecordSummary(
-        spec=spec.name, folder=str(out), domain=spec.domain, stream=spec.stream,
+        spec=spec.name, folder=where, domain=spec.domain, stream=spec.stream,
         seed=spec.seed, requested=spec.episodes, episodes=len(done),
         transitions=sum(r.transitions for r in done), frames=sum(r.frames for r in done),
         size_bytes=sum(r.size_bytes for r in done), seconds=time.perf_counter() - t0,

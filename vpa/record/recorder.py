@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING, Any
 
 from vpa import errors
 from vpa.errors import LogWriteError, VpaError
+from vpa.log.remote import is_uri
 from vpa.record.episode import (
     EpisodeResult,
     Stopped,
@@ -225,7 +226,8 @@ def record(spec: RecorderSpec, folder: str | Path, *, workers: int = 1,
         progress: show a tqdm bar on stderr (None: only on a terminal).
         on_episode: called with every finished episode (in this process).
         backend: run one task per episode there instead (e.g. Ray; ``workers`` is then
-            unused; see :mod:`vpa.record.distributed`).
+            unused; see :mod:`vpa.record.distributed`). A ``folder`` on object storage
+            (``s3://...``, :mod:`vpa.log.remote`) is recorded that way too.
 
     Returns:
         The summary. A run stopped by Ctrl-C/SIGTERM returns it with ``interrupted`` set
@@ -242,6 +244,12 @@ def record(spec: RecorderSpec, folder: str | Path, *, workers: int = 1,
         from vpa.record.distributed import record_on
 
         return record_on(backend, spec, folder, progress=progress, on_episode=on_episode)
+    if is_uri(folder):  # object storage: one task per episode, each uploaded when finished
+        from vpa.parallel import make_backend
+        from vpa.record.distributed import record_on
+
+        with make_backend(workers=max(1, workers)) as local:
+            return record_on(local, spec, folder, progress=progress, on_episode=on_episode)
     if workers < 1:
         raise errors.SpecError(f"--workers {workers}: must be >= 1")
     out = Path(folder)

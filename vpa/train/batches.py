@@ -261,7 +261,8 @@ def _action_bounds(domain: str, cols: list[str],
 def load_train_data(dataset: str | Path, *, seed: int = 0,
                     val_fraction: float = 0.1) -> TrainData:
     """Open the index of ``dataset`` (built or updated first when missing, stale or split
-    with another seed or fraction), then its sample sets.
+    with another seed or fraction), then its sample sets. ``dataset`` may be a URI
+    (:mod:`vpa.log.remote`): the index is then built in its local cache directory.
 
     An index that is fresh and split as asked is only read, never rewritten: several jobs
     can train from one dataset at the same time.
@@ -270,7 +271,9 @@ def load_train_data(dataset: str | Path, *, seed: int = 0,
         DatasetError: no such folder, no episodes, or no transitions.
     """
     from vpa.data.build import BuildConfig
+    from vpa.log.remote import dataset_folder
 
+    dataset = dataset_folder(dataset)  # a URI (s3://...): its local cache, updated
     want = BuildConfig(seed=seed, val_fraction=val_fraction)
     try:
         index = DatasetIndex.open(dataset)
