@@ -122,3 +122,24 @@ def test_a_uri_without_a_filesystem_is_one_error() -> None:
 def test_file_uris_are_local_folders(tmp_path: Path) -> None:
     assert dataset_folder(f"file://{tmp_path}") == tmp_path
     assert dataset_folder(tmp_path) == tmp_path
+
+
+@pytest.mark.ray
+def test_ray_records_into_a_bucket(s3_bucket: Any, tmp_path: Path) -> None:
+    pytest.importorskip("ray", reason="the ray extra: pip install -e '.[ray]'")
+    spec_path = tmp_path / "tiny.toml"
+    spec_path.write_text(tiny_spec_text(domain="block-wall", episodes=3, steps=6, seed=8))
+    uri = s3_bucket.uri("on-ray")
+    # its own local Ray instance, whose workers get this environment (the bucket's endpoint)
+    run = subprocess.run([sys.executable, "-m", "vpa", "record", str(spec_path), "--out", uri,
+                          "--ray", "--json"], env=s3_bucket.env, capture_output=True,
+                         text=True, timeout=300)
+    assert run.returncode == 0, our_stderr(run.stderr)[-3000:]
+    ids = [f"block-wall-labelled-s8-e{i:05d}" for i in range(3)]
+    assert '"cluster": "local Ray instance 127.0.0.1:' in run.stdout
+    assert _complete(s3_bucket, "on-ray", tmp_path / "got") == [f"{i}.mcap" for i in ids]
+    local = record(parse_spec(spec_path.read_text(), name="tiny"), tmp_path / "local",
+                   progress=False)
+    for eid in local.episode_ids:
+        assert content(tmp_path / "got" / f"{eid}.mcap") == content(
+            tmp_path / "local" / f"{eid}.mcap")

@@ -4,7 +4,8 @@
     ds.publish(Path("/tmp/x/ep.mcap"))     # one complete upload, refused if the name exists
     folder = dataset_folder("s3://lab-data/block-wall")   # a local copy every reader takes
 
-Read and write through fsspec (s3fs, gcsfs: the ``s3`` extra), never a hand-written client.
+Read and write through fsspec (s3fs: the ``s3`` extra; gcsfs: ``gcs``), never a hand-written
+client.
 The bucket holds finished episodes only: an episode is recorded locally as a ``.partial``
 (in the dataset's cache directory) and published by one PUT under its final name with
 ``If-None-Match: *`` (s3fs ``mode="create"``), so it appears whole or not at all and is never
@@ -25,7 +26,7 @@ from pathlib import Path
 from vpa.constants import EPISODE_SUFFIX, PARTIAL_SUFFIX
 from vpa.errors import DatasetError, LogWriteError
 
-S3_INSTALL = "pip install -e '.[s3]'"
+S3_INSTALL = "pip install -e '.[s3]' (s3://) or -e '.[gcs]' (gs://)"
 _CACHE_ENV = "VPA_CACHE"
 
 
