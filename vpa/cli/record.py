@@ -52,5 +52,8 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(summary.to_dict(), sort_keys=True))
     else:
         print("\n".join(summary.lines()))
-        print(f"look at it: vpa info {summary.folder}")
+        from vpa.log.remote import is_uri
+
+        look = "vpa replay {} --spawn" if is_uri(summary.folder) else "vpa info {}"
+        print(f"look at it: {look.format(summary.folder)}")
     return 130 if summary.interrupted else 0
