@@ -112,6 +112,36 @@ def test_a_killed_recording_leaves_only_complete_episodes(s3_bucket: Any,
     assert again.episodes == 1 and len(s3_bucket.keys("killed")) == len(names) + 1
 
 
+def test_convert_bags_into_a_bucket(s3_bucket: Any, tmp_path: Path,
+                                    capsys: pytest.CaptureFixture[str]) -> None:
+    from support.datakit import IMAGE_TOPIC, make_bag
+
+    from vpa.cli import main
+    from vpa.ingest.convert_spec import ConvertSpec, TopicsSpec
+    from vpa.ingest.rosbag import convert_rosbag
+
+    bags = [str(make_bag(tmp_path / f"bag{i}", frames=3 + i).path) for i in range(2)]
+    uri = s3_bucket.uri("rope")
+    args = ["convert", "rosbag", *bags, "--image-topic", IMAGE_TOPIC, "--domain", "rope",
+            "--name", "test", "--out", uri, "--json"]
+    assert main(args) == 0
+    spec = ConvertSpec(name="test", domain="rope", topics=TopicsSpec(image=IMAGE_TOPIC))
+    local = convert_rosbag(bags, spec, tmp_path / "local")
+    names = sorted(f"{e.episode_id}.mcap" for e in local.episodes)
+    assert _complete(s3_bucket, "rope", tmp_path / "got") == names and len(names) == 2
+    for name in names:
+        assert (EpisodeReader(tmp_path / "got" / name).frames()[1].tobytes()
+                == EpisodeReader(tmp_path / "local" / name).frames()[1].tobytes())
+    from vpa.ingest.distributed import convert_rosbags_on
+    from vpa.parallel import Serial
+
+    again = convert_rosbags_on(Serial(), bags, spec, uri)
+    assert (again.written, again.existing, again.out) == (0, 2, uri)
+    capsys.readouterr()
+    assert main(["convert", "video", "x.mp4", "--out", uri]) == 2
+    assert "a video converts into a local folder" in capsys.readouterr().err
+
+
 def test_a_uri_without_a_filesystem_is_one_error() -> None:
     from vpa.errors import DatasetError
 

@@ -26,6 +26,7 @@ from vpa.errors import ConvertError
 from vpa.ingest.convert import ConvertReport
 from vpa.ingest.convert_spec import ConvertSpec
 from vpa.log.inspect import format_sync
+from vpa.log.remote import is_uri
 from vpa.parallel import add_ray_argument
 
 NAME = "convert"
@@ -35,8 +36,9 @@ HELP = ("Import ROS1/ROS2 bags, videos (file or camera) or LeRobot v3 datasets a
 
 def _common(p: argparse.ArgumentParser, out_required: bool = True) -> None:
     p.add_argument("--spec", type=Path, help="conversion spec (TOML); see vpa.ingest.convert_spec")
-    p.add_argument("--out", type=Path, required=out_required,
-                   help="dataset folder (created if missing)")
+    p.add_argument("--out", required=out_required,
+                   help="dataset folder (created if missing); rosbag: also a URI "
+                        "(s3://bucket/prefix)")
     p.add_argument("--domain", help="domain of the episodes (overrides the spec)")
     p.add_argument("--name", help="spec name recorded in the episodes (overrides the spec)")
     p.add_argument("--max-frames", type=int, help="frames per episode ([episodes] max_frames)")
@@ -156,8 +158,11 @@ def run(args: argparse.Namespace) -> int:
     if args.out is None:
         raise ConvertError("--out DIR is required (the dataset folder to write)")
     spec = resolve_spec(args)
-    if args.kind == "rosbag" and args.ray is not None:
-        return _convert_on_ray(args, spec)
+    if args.kind == "rosbag" and (args.ray is not None or is_uri(args.out)):
+        return _convert_on_backend(args, spec)
+    if is_uri(args.out):
+        raise ConvertError(f"--out {args.out}: a video converts into a local folder; convert "
+                           "there, then record or copy the episodes into the bucket")
     unit = "msg" if args.kind == "rosbag" else "frame"
     with tqdm(unit=unit, disable=None, file=sys.stderr, leave=False) as bar:
         if args.kind == "rosbag":
@@ -210,8 +215,8 @@ def _run_lerobot(args: argparse.Namespace) -> int:
     return 0
 
 
-def _convert_on_ray(args: argparse.Namespace, spec: ConvertSpec) -> int:
-    """One Ray task per bag; the bar counts bags."""
+def _convert_on_backend(args: argparse.Namespace, spec: ConvertSpec) -> int:
+    """One task per bag (on Ray with --ray, else here); the bar counts bags."""
     from vpa.ingest.distributed import convert_rosbags_on
     from vpa.parallel import make_backend, progress_bar
 

@@ -15,8 +15,10 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from vpa.constants import EPISODE_SUFFIX
 from vpa.ingest.convert import ConvertReport, prepare_out
 from vpa.ingest.convert_spec import ConvertSpec
+from vpa.log.remote import is_uri, open_dataset
 from vpa.parallel import Backend
 
 
@@ -31,10 +33,30 @@ class BagTask:
 
 
 def convert_task(task: BagTask, attempt: int) -> ConvertReport:
-    """Convert one bag (runs on a worker); a rerun of a dead attempt needs nothing cleared."""
+    """Convert one bag (runs on a worker); a rerun of a dead attempt needs nothing cleared.
+
+    Into a URI the bag is converted into the dataset's local cache directory, then each
+    episode written is published by one upload that never overwrites
+    (:mod:`vpa.log.remote`); one the bucket holds already counts as ``exists``.
+    """
     from vpa.ingest.rosbag import convert_rosbag
 
-    return convert_rosbag([task.bag], task.spec, task.out, workers=task.threads)
+    if not is_uri(task.out):
+        return convert_rosbag([task.bag], task.spec, task.out, workers=task.threads)
+    remote = open_dataset(task.out)
+    report = convert_rosbag([task.bag], task.spec, remote.cache, workers=task.threads)
+    for e in report.episodes:
+        local = remote.cache / f"{e.episode_id}{EPISODE_SUFFIX}"
+        if remote.exists(local.name):
+            e.status = "exists"
+            continue
+        try:
+            remote.publish(local)
+            e.status = "written"
+        except FileExistsError:  # published meanwhile: the same content (content ids)
+            e.status = "exists"
+    report.out = task.out
+    return report
 
 
 def convert_rosbags_on(backend: Backend, bags: Sequence[str | Path], spec: ConvertSpec,
@@ -46,7 +68,8 @@ def convert_rosbags_on(backend: Backend, bags: Sequence[str | Path], spec: Conve
         backend: where the tasks run.
         bags: the bags (as :func:`~vpa.ingest.rosbag.convert_rosbag` takes them).
         spec: the conversion spec.
-        out: the dataset folder (created if missing; every worker must reach it).
+        out: the dataset folder (created if missing; every worker must reach it), or a URI
+            (``s3://bucket/prefix``).
         workers: image-decoding threads inside each task.
         on_bag: called with each bag's report as its task completes.
 
@@ -61,14 +84,14 @@ def convert_rosbags_on(backend: Backend, bags: Sequence[str | Path], spec: Conve
 
     if not spec.topics.image:
         raise SpecError("no image topic: set [topics] image in the spec or pass --image-topic")
-    folder = prepare_out(out)
-    tasks = [BagTask(str(b), spec, str(folder), max(0, workers)) for b in bags]
+    folder = str(out) if is_uri(out) else str(prepare_out(out))
+    tasks = [BagTask(str(b), spec, folder, max(0, workers)) for b in bags]
     reports: dict[int, ConvertReport] = {}
     for i, report in backend.map(convert_task, tasks):
         reports[i] = report
         if on_bag is not None:
             on_bag(report)
-    merged = ConvertReport(out=str(folder))
+    merged = ConvertReport(out=folder)
     for i in range(len(tasks)):
         r = reports[i]
         merged.sources += r.sources
