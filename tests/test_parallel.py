@@ -75,3 +75,18 @@ def test_ray_flag_without_ray_says_how_to_install_it(tmp_path: Path) -> None:
     assert our_stderr(run.stderr) == ("vpa record: error: --ray needs Ray: "
                                       "pip install -e '.[ray]'\n")
     assert not (tmp_path / "d").exists()
+
+
+@pytest.mark.ray
+def test_ray_passes_results_and_task_errors_through(ray_backend: object) -> None:
+    from ray import cloudpickle
+
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])  # the workers lack tests/
+    try:
+        got = dict(ray_backend.map(_square, list(range(6))))  # type: ignore[attr-defined]
+        assert got == {i: (i * i, 0) for i in range(6)}
+        with pytest.raises(SpecError, match=r"item 1: refused"):
+            list(ray_backend.map(_refuses, [0, 1, 2]))  # type: ignore[attr-defined]
+        assert ray_backend.slots() == 2  # type: ignore[attr-defined]
+    finally:
+        cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
