@@ -218,11 +218,13 @@ def _run_lerobot(args: argparse.Namespace) -> int:
 def _convert_on_backend(args: argparse.Namespace, spec: ConvertSpec) -> int:
     """One task per bag (on Ray with --ray, else here); the bar counts bags."""
     from vpa.ingest.distributed import convert_rosbags_on
+    from vpa.ingest.rosbag import default_workers
     from vpa.parallel import make_backend, progress_bar
 
+    threads = default_workers() if args.workers is None else args.workers
     with make_backend(ray=args.ray) as backend, \
             progress_bar(len(args.bags), "convert", "bag", None) as bar:
-        report = convert_rosbags_on(backend, args.bags, spec, args.out, workers=args.workers,
+        report = convert_rosbags_on(backend, args.bags, spec, args.out, workers=threads,
                                     on_bag=lambda r: bar.update(1))
         where = backend.describe()
     print(json.dumps({**report.to_dict(), "cluster": where}, indent=2) if args.json
