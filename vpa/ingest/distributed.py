@@ -11,6 +11,7 @@ report lists them in bag order. A task whose worker died runs again: publishing 
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -91,12 +92,27 @@ def convert_rosbags_on(backend: Backend, bags: Sequence[str | Path], spec: Conve
         reports[i] = report
         if on_bag is not None:
             on_bag(report)
-    merged = ConvertReport(out=folder)
-    for i in range(len(tasks)):
-        r = reports[i]
-        merged.sources += r.sources
-        merged.episodes += r.episodes
-        merged.too_short += r.too_short
-        merged.frames += r.frames
-        merged.messages += r.messages
+    return merge_reports(folder, [reports[i] for i in range(len(tasks))])
+
+
+_SETTINGS = ("min_frames",)  # the same in every bag's report: not added up
+
+
+def merge_reports(out: str, reports: Sequence[ConvertReport]) -> ConvertReport:
+    """One report of several bags' (in order): lists joined, counts added, flags or-ed."""
+    merged = ConvertReport(out=out)
+    if not reports:
+        return merged
+    for f in dataclasses.fields(ConvertReport):
+        values = [getattr(r, f.name) for r in reports]
+        if f.name == "out":
+            continue
+        if f.name in _SETTINGS:
+            setattr(merged, f.name, values[0])
+        elif isinstance(values[0], list):
+            setattr(merged, f.name, [v for part in values for v in part])
+        elif isinstance(values[0], bool):
+            setattr(merged, f.name, any(values))
+        else:
+            setattr(merged, f.name, sum(values))
     return merged
