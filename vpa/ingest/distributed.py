@@ -85,8 +85,11 @@ def convert_rosbags_on(backend: Backend, bags: Sequence[str | Path], spec: Conve
 
     if not spec.topics.image:
         raise SpecError("no image topic: set [topics] image in the spec or pass --image-topic")
+    from vpa.ingest.rosbag import expand_bags
+
     folder = str(out) if is_uri(out) else str(prepare_out(out))
-    tasks = [BagTask(str(b), spec, folder, max(0, workers)) for b in bags]
+    # a folder of bags is one task per bag in it, as convert_rosbag takes them one by one
+    tasks = [BagTask(str(b), spec, folder, max(0, workers)) for b in expand_bags(bags)]
     reports: dict[int, ConvertReport] = {}
     for i, report in backend.map(convert_task, tasks):
         reports[i] = report
