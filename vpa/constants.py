@@ -48,3 +48,8 @@ IMAGE_FRAME_ID: Final = "camera"
 EPISODE_SUFFIX: Final = ".mcap"
 PARTIAL_SUFFIX: Final = ".mcap.partial"
 INDEX_DIR: Final = "index"
+
+# --- limits of the episode format ---------------------------------------------------------
+MAX_STEP: Final = 2**31 - 1  # the index stores steps as int32; the writer and readers refuse more
+MAX_IMAGE_SIDE_PX: Final = 4096  # larger images are a mistake (a wrong shape), not data
+IMAGE_CHANNELS: Final = (1, 3)  # grey or RGB: what the PNG decoder hands back

@@ -20,15 +20,17 @@ from vpa.constants import (
 )
 from vpa.errors import LogReadError, LogWriteError
 from vpa.log import EpisodeFacts, EpisodeReader, EpisodeWriter
+from vpa.log.metadata import sha256_text
 from vpa.log.schema import IMAGE_TYPE, decode_image_msg, encode_image_msg, typestore
 
 STEPS = 5
+SPEC = "a = 1\n"
 
 
 def _facts(stream: str, channels: int, episode_id: str = "ep") -> EpisodeFacts:
     return EpisodeFacts(
         episode_id=episode_id, stream=stream, domain="rope", source="sim", spec_name="spec",
-        spec_sha256="ab" * 32, seed=7, env_params={"obstacles": [[0.1, 0.2]], "k": 1.5},
+        spec_sha256=sha256_text(SPEC), seed=7, env_params={"obstacles": [[0.1, 0.2]], "k": 1.5},
         action_names=("gx", "gy", "dx", "dy"), state_names=("a", "b"),
         image_shape=(12, 10, channels), extra={"note": "ünïcode"})
 
@@ -44,7 +46,7 @@ def test_roundtrip_every_topic(tmp_dataset: Path, stream: str, channels: int) ->
     states = rng.normal(size=(STEPS, 2))
     latents = rng.normal(size=(STEPS, 6)).astype(np.float32)
     t0 = 1_000_000_000_123
-    with EpisodeWriter(tmp_dataset, facts, spec_text="a = 1\n", flush_every=2) as w:
+    with EpisodeWriter(tmp_dataset, facts, spec_text=SPEC, flush_every=2) as w:
         for t in range(STEPS):
             now = t0 + t * 50_000_000
             for topic, frames in images.items():
@@ -189,11 +191,11 @@ def test_writer_refuses_misuse(tmp_dataset: Path) -> None:
         w.state(0, [1.0, 2.0])
     w.open()
     image = np.zeros((12, 10, 3), np.uint8)
-    with pytest.raises(LogWriteError, match=r"step must be in \[0, 2\*\*32\), got -1"):
+    with pytest.raises(LogWriteError, match=r"step must be in \[0, 2147483647\], got -1"):
         w.image(-1, image)
-    with pytest.raises(LogWriteError, match=r"step must be in \[0, 2\*\*32\), got 4294967296"):
-        w.image(2**32, image)
-    with pytest.raises(LogWriteError, match=r"step must be in \[0, 2\*\*32\), got -1"):
+    with pytest.raises(LogWriteError, match=r"step must be in \[0, 2147483647\], got 2147483648"):
+        w.image(2**31, image)  # the index stores int32 steps
+    with pytest.raises(LogWriteError, match=r"step must be in \[0, 2147483647\], got -1"):
         w.state(-1, [1.0, 2.0])  # was a bare struct.error
     with pytest.raises(LogWriteError, match=r"cannot encode vpa_msgs/msg/PlanLatent"):
         w.plan_latent(0, plan=-1, index=0, latent=np.zeros(2))

@@ -16,7 +16,14 @@ from typing import Any
 import numpy as np
 
 from vpa import __version__
-from vpa.constants import STREAMS
+from vpa.constants import (
+    IMAGE_CHANNELS,
+    MAX_IMAGE_SIDE_PX,
+    META_EPISODE,
+    META_STATUS,
+    STATUSES,
+    STREAMS,
+)
 from vpa.errors import LogReadError, LogWriteError
 
 _JSON_FIELDS = ("env_params", "action_names", "state_names", "image_shape", "extra")
@@ -65,13 +72,7 @@ class EpisodeFacts:
     extra: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        problems = []
-        if self.stream not in STREAMS:
-            problems.append(f"stream {self.stream!r} is not one of {STREAMS}")
-        if not self.episode_id or "/" in self.episode_id or self.episode_id.startswith("."):
-            problems.append(f"episode_id {self.episode_id!r} is not a plain file stem")
-        if len(self.image_shape) != 3:
-            problems.append(f"image_shape {self.image_shape!r} is not (H, W, C)")
+        problems = fact_problems(self)
         if problems:
             raise LogWriteError("; ".join(problems))
 
@@ -104,23 +105,111 @@ class EpisodeFacts:
         if missing:
             raise LogReadError(f"{where}: vpa.episode metadata lacks {missing}; not a vpa episode")
         kwargs: dict[str, Any] = {}
-        try:
-            for key, text in record.items():
-                if key not in known:
-                    continue
+        problems = []
+        for key, text in record.items():
+            if key not in known:
+                continue
+            try:
                 if key in _JSON_FIELDS:
                     value = json.loads(text)
                     if key in ("action_names", "state_names", "image_shape"):
+                        if not isinstance(value, list):
+                            raise ValueError(f"{value!r} is not a list")
                         value = tuple(value)
                     kwargs[key] = value
                 elif key in ("seed", "created_ns"):
                     kwargs[key] = int(text)
                 else:
                     kwargs[key] = text
-            facts = cls(**kwargs)
-        except (ValueError, TypeError, LogWriteError) as exc:
-            raise LogReadError(f"{where}: vpa.episode metadata is malformed: {exc}") from exc
-        return facts
+            except ValueError as exc:
+                problems.append(f"{key} = {text!r} does not parse ({exc})")
+        if not problems:
+            try:
+                return cls(**kwargs)
+            except LogWriteError as exc:  # __post_init__ lists every bad field
+                problems.append(str(exc))
+        raise LogReadError(f"{where}: {META_EPISODE} metadata is malformed: "
+                           + "; ".join(problems))
+
+
+def fact_problems(f: EpisodeFacts) -> list[str]:
+    """Every problem of a set of facts, one phrase each naming the field (empty: valid)."""
+    problems = []
+    if f.stream not in STREAMS:
+        problems.append(f"stream {f.stream!r} is not one of {STREAMS}")
+    if not isinstance(f.episode_id, str) or not f.episode_id or "/" in f.episode_id or (
+            f.episode_id.startswith(".")):
+        problems.append(f"episode_id {f.episode_id!r} is not a plain file stem")
+    shape = f.image_shape
+    if not (isinstance(shape, tuple | list) and len(shape) == 3 and all(_is_int(v) for v in shape)
+            and 1 <= shape[0] <= MAX_IMAGE_SIDE_PX and 1 <= shape[1] <= MAX_IMAGE_SIDE_PX
+            and shape[2] in IMAGE_CHANNELS):
+        problems.append(f"image_shape {list(shape) if isinstance(shape, tuple | list) else shape!r} "
+                        f"is not (H, W, C) with H, W integers in [1, {MAX_IMAGE_SIDE_PX}] and "
+                        f"C one of {IMAGE_CHANNELS}")
+    for name in ("env_params", "extra"):
+        value = getattr(f, name)
+        if not isinstance(value, dict):
+            problems.append(f"{name} is {type(value).__name__} {value!r}, not an object "
+                            "(a JSON dict)")
+    for name in ("action_names", "state_names"):
+        value = getattr(f, name)
+        if not isinstance(value, tuple | list) or not all(isinstance(v, str) and v for v in value):
+            problems.append(f"{name} {value!r} is not a list of non-empty strings")
+        elif len(set(value)) != len(value):
+            problems.append(f"{name} {list(value)!r} repeats a name")
+    for name in ("domain", "source", "spec_name", "spec_sha256", "vpa_version"):
+        if not isinstance(getattr(f, name), str):
+            problems.append(f"{name} {getattr(f, name)!r} is not a string")
+    for name in ("seed", "created_ns"):
+        if not _is_int(getattr(f, name)):
+            problems.append(f"{name} {getattr(f, name)!r} is not an integer")
+    return problems
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int | np.integer) and not isinstance(value, bool)
+
+
+@dataclass(frozen=True)
+class EpisodeStatus:
+    """The last ``vpa.status`` record of a finished episode.
+
+    Attributes:
+        status: ``complete`` or ``recovered``.
+        steps: highest step + 1 over every message.
+        messages: message count (-1 when the record does not say).
+    """
+
+    status: str
+    steps: int
+    messages: int = -1
+
+    @classmethod
+    def from_record(cls, record: dict[str, str], where: str = "") -> EpisodeStatus:
+        """Parse a ``vpa.status`` record.
+
+        Raises:
+            LogReadError: the status is missing or unknown, or the counts do not parse.
+        """
+        status = record.get("status")
+        if status not in STATUSES:
+            raise LogReadError(f"{where}: {META_STATUS} status {status!r} is not one of "
+                               f"{STATUSES}; the file was not finished by vpa")
+        counts = {}
+        for key in ("steps", "messages"):
+            text = record.get(key)
+            if text is None and key == "messages":
+                counts[key] = -1
+                continue
+            try:
+                counts[key] = int(text)  # type: ignore[arg-type]
+                if counts[key] < 0:
+                    raise ValueError("negative")
+            except (TypeError, ValueError):
+                raise LogReadError(f"{where}: {META_STATUS} {key} = {text!r} is not a count"
+                                   ) from None
+        return cls(status, counts["steps"], counts["messages"])
 
 
 def _json_value(value: Any) -> Any:

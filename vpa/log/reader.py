@@ -34,6 +34,7 @@ from vpa.constants import (
     TOPIC_STATE,
 )
 from vpa.errors import LogReadError
+from vpa.log.checks import episode_problems
 from vpa.log.metadata import EpisodeFacts
 from vpa.log.scan import Scan, scan
 from vpa.log.schema import decode_image_msg, decode_msg, decode_png
@@ -81,10 +82,15 @@ class EpisodeReader:
             raise LogReadError(f"{self.path}: no {META_EPISODE} metadata; not a vpa episode "
                                "(use `vpa info` for any MCAP, `vpa convert` to import it)")
         self.facts = EpisodeFacts.from_record(records[0], where=str(self.path))
+        self.truncated = not self._scan.complete
+        finished = not (allow_partial and (self.truncated or self.path.name.endswith(
+            PARTIAL_SUFFIX) or not self._scan.metadata_named(META_STATUS)))
+        problems = episode_problems(self.path, self._scan, self.facts, finished=finished)
+        if problems:
+            raise LogReadError(f"{self.path}: " + "; ".join(problems))
         status = self._scan.metadata_named(META_STATUS)
         self.status: str = status[-1].get("status", STATUS_INCOMPLETE) if status else (
             STATUS_INCOMPLETE)
-        self.truncated = not self._scan.complete
         self._by_topic: dict[str, list[RawMessage]] = {}
         for m in self._scan.messages:
             topic = self._scan.topic_of(m.channel_id)
@@ -175,10 +181,16 @@ class EpisodeReader:
         store_type = "vpa_msgs/msg/Action" if topic == TOPIC_ACTION else "vpa_msgs/msg/State"
         steps = np.empty(len(msgs), dtype=np.int64)
         rows = []
+        names = "action_names" if topic == TOPIC_ACTION else "state_names"
         for i, m in enumerate(msgs):
             msg = decode_msg(store_type, m.data)
             steps[i] = msg.step
             rows.append(np.asarray(msg.data, dtype=np.float64))
+            if len(rows[-1]) != width:
+                raise LogReadError(f"{self.path}: {topic} step {msg.step} has "
+                                   f"{len(rows[-1])} values, {names} names {width} "
+                                   f"({list(getattr(self.facts, names))}); the episode is "
+                                   "malformed")
         if not rows:
             return steps, np.zeros((0, width), dtype=np.float64)
         return steps, np.stack(rows)

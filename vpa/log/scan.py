@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import io
 import struct
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -23,6 +24,37 @@ except ImportError:  # pragma: no cover - zstandard comes with mcap
     _ZstdError = RuntimeError  # type: ignore[misc,assignment]
 
 MAGIC = b"\x89MCAP0\r\n"
+
+
+_OP_ATTACHMENT = 0x09
+_OP_FOOTER = 0x02
+
+
+class _BadAttachment(Exception):
+    """An attachment whose CRC does not match its bytes (mcap's reader does not check)."""
+
+
+def _check_attachment_crcs(data: bytes) -> None:
+    """Walk the top-level records (attachments live outside chunks) and check each
+    attachment's CRC, which covers its body up to the CRC field; 0 means none was computed.
+    Stops quietly where the file is cut: the record scan names that."""
+    pos = len(MAGIC)
+    while pos + 9 <= len(data):
+        op = data[pos]
+        (length,) = struct.unpack_from("<Q", data, pos + 1)
+        end = pos + 9 + length
+        if op == _OP_FOOTER or end > len(data):
+            return
+        if op == _OP_ATTACHMENT and length >= 4:
+            body = memoryview(data)[pos + 9 : end]
+            (crc,) = struct.unpack_from("<I", body, length - 4)
+            actual = zlib.crc32(body[:-4])
+            if crc != 0 and actual != crc:
+                (name_len,) = struct.unpack_from("<I", body, 16)
+                name = bytes(body[20 : 20 + name_len]).decode("utf-8", "replace")
+                raise _BadAttachment(f"attachment {name!r} fails its CRC ({actual:#010x}, "
+                                     f"recorded {crc:#010x}); its bytes were altered")
+        pos = end
 
 
 @dataclass
@@ -77,6 +109,9 @@ def scan(path: str | Path, *, allow_truncated: bool = False) -> Scan:
         LogReadError: not an MCAP file, unreadable, or (unless ``allow_truncated``) cut short.
     """
     p = Path(path)
+    if p.exists() and not p.is_file():  # a FIFO or device would block or never end
+        what = "a folder" if p.is_dir() else "not a regular file (a FIFO, socket or device)"
+        raise LogReadError(f"{p}: {what}; give an .mcap file")
     try:
         data = p.read_bytes()
     except OSError as exc:
@@ -87,6 +122,7 @@ def scan(path: str | Path, *, allow_truncated: bool = False) -> Scan:
         raise LogReadError(f"{p}: not an MCAP file ({what}); expected the MCAP magic")
     reader = StreamReader(io.BytesIO(data), validate_crcs=True)
     try:
+        _check_attachment_crcs(data)
         for rec in reader.records:
             if isinstance(rec, Message):
                 out.messages.append(rec)
@@ -106,8 +142,12 @@ def scan(path: str | Path, *, allow_truncated: bool = False) -> Scan:
                 pass
         out.complete = True
     except (McapError, ValueError, struct.error, EOFError, MemoryError, IndexError,
-            KeyError, UnicodeDecodeError, OverflowError, RuntimeError, _ZstdError) as exc:
+            KeyError, UnicodeDecodeError, OverflowError, RuntimeError, _ZstdError,
+            _BadAttachment) as exc:
         out.error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+        if isinstance(exc, _BadAttachment) and not allow_truncated:
+            raise LogReadError(f"{p}: {exc}; the file is corrupt: restore it from a copy"
+                               ) from None
         if not allow_truncated:
             raise LogReadError(f"{p}: MCAP file is cut short or corrupt after "
                                f"{len(out.messages)} messages ({out.error}); if it is a crashed "

@@ -24,6 +24,7 @@ from vpa.constants import (
     ATTACHMENT_SPEC_MEDIA,
     EPISODE_SUFFIX,
     IMAGE_TOPICS,
+    MAX_STEP,
     META_EPISODE,
     META_STATUS,
     STATUS_COMPLETE,
@@ -36,7 +37,7 @@ from vpa.constants import (
 )
 from vpa.errors import LogWriteError
 from vpa.log.container import McapFile
-from vpa.log.metadata import EpisodeFacts
+from vpa.log.metadata import EpisodeFacts, sha256_text
 from vpa.log.schema import (
     ACTION_TYPE,
     EVENT_TYPE,
@@ -76,6 +77,11 @@ class EpisodeWriter:
                  flush_every: int = 8, compression: str = "lz4") -> None:
         if flush_every < 1:
             raise LogWriteError(f"flush_every must be >= 1, got {flush_every}")
+        if spec_text is not None and facts.spec_sha256 and (
+                sha256_text(spec_text) != facts.spec_sha256):
+            raise LogWriteError(f"facts.spec_sha256 {facts.spec_sha256[:12]}... is not the "
+                                f"sha256 of the spec text given ({sha256_text(spec_text)[:12]}"
+                                "...); pass the text the facts describe")
         self.facts = facts
         self.path = Path(folder) / f"{facts.episode_id}{EPISODE_SUFFIX}"
         self._file: McapFile | None = None
@@ -230,8 +236,8 @@ class EpisodeWriter:
 
 
 def _check_step(step: int) -> None:
-    if not 0 <= step <= 0xFFFFFFFF:  # the MCAP sequence is a uint32
-        raise LogWriteError(f"step must be in [0, 2**32), got {step}")
+    if not 0 <= step <= MAX_STEP:  # what the index stores (int32), within MCAP's uint32
+        raise LogWriteError(f"step must be in [0, {MAX_STEP}], got {step}")
 
 
 def _json_default(value: Any) -> Any:
