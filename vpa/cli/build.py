@@ -28,7 +28,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Exit 0 when the index was written."""
+    """Exit 0 when every episode was indexed, 1 when some were refused (named, one line
+    each; the others are indexed), 2 when nothing was indexed."""
     from vpa.data.build import BuildConfig, build_index  # pyarrow: only when building
     from vpa.log.remote import dataset_folder
 
@@ -37,6 +38,8 @@ def run(args: argparse.Namespace) -> int:
     total = len(list_episodes(folder))
     with tqdm(total=total, unit="episode", disable=None, file=sys.stderr, leave=False) as bar:
         report = build_index(folder, config=cfg, full=args.full, progress=bar.update)
+    for name, why in report.refused:
+        print(f"vpa build: refused {Path(report.folder) / name}: {why}", file=sys.stderr)
     if args.json:
         print(json.dumps(report.to_dict(), indent=2))
     else:
@@ -45,4 +48,8 @@ def run(args: argparse.Namespace) -> int:
               f"{report.frames} frames; read {report.read}, reused {report.reused}, "
               f"removed {report.removed}; {report.seconds:.1f} s\n"
               f"index_sha256 {report.index_sha256}")
+    if report.refused:  # the index holds the good episodes; the refused ones are named above
+        print(f"vpa build: {len(report.refused)} episode file(s) refused, not indexed",
+              file=sys.stderr)
+        return 1
     return 0

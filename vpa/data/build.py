@@ -80,6 +80,8 @@ class BuildReport:
         index_sha256: the index hash (see ``provenance.json``).
         streams: episodes per stream.
         seconds: wall time.
+        refused: ``(file, reason)`` of every episode file left out of the index because it
+            is malformed or holds no frame (also listed in ``provenance.json``).
     """
 
     folder: str
@@ -92,6 +94,7 @@ class BuildReport:
     index_sha256: str = ""
     streams: dict[str, int] = field(default_factory=dict)
     seconds: float = 0.0
+    refused: list[tuple[str, str]] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dict."""
@@ -272,9 +275,14 @@ def build_index(folder: str | Path, *, config: BuildConfig | None = None, full: 
     Returns:
         What was done.
 
+    A malformed episode file (unreadable, inconsistent metadata, an episode id other than its
+    file name, so also a copy repeating another file's id) or one without a frame is left out and named in ``report.refused`` (and in
+    ``provenance.json``, so that the index is not stale because of it); the others are
+    indexed. The caller decides what a refusal means (``vpa build`` exits 1).
+
     Raises:
-        DatasetError: the folder is missing, has no episodes, an episode is unreadable, or
-            episodes have different image shapes.
+        DatasetError: the folder is missing, has no episodes, every episode was refused,
+            ``index`` is not a folder, or episodes have different image shapes.
     """
     t0 = time.perf_counter()
     cfg = config or BuildConfig()
@@ -284,7 +292,9 @@ def build_index(folder: str | Path, *, config: BuildConfig | None = None, full: 
         raise DatasetError(f"{root}: no episode files (*.mcap) to index; record or convert "
                            "some first (`vpa record`, `vpa convert`)")
     d = root / INDEX_DIR
-    d.mkdir(exist_ok=True)
+    if (d.exists() or d.is_symlink()) and not d.is_dir():
+        raise DatasetError(f"{d} exists and is not a folder; the index lives there: move "
+                           "that file aside and build again")
     old, old_frames, old_context, old_transitions = ({}, None, None, None) if full else \
         _previous(d)
     report = BuildReport(folder=str(root))
@@ -292,7 +302,11 @@ def build_index(folder: str | Path, *, config: BuildConfig | None = None, full: 
 
     entries: list[_Entry] = []
     for p in files:
-        st = p.stat()
+        try:
+            st = p.stat()
+        except OSError as exc:  # removed while we build
+            report.refused.append((p.name, f"cannot stat ({exc.strerror or exc})"))
+            continue
         prev = old.get(p.name)
         entry = None
         if prev is not None and old_frames is not None:
@@ -304,7 +318,19 @@ def build_index(folder: str | Path, *, config: BuildConfig | None = None, full: 
                     entry = _reuse(p.name, st, digest, prev)
                     report.rehashed += 1
         if entry is None:
-            arrays = read_episode(p)
+            try:
+                arrays = read_episode(p)
+            except DatasetError as exc:
+                report.refused.append((p.name, _reason(p, exc)))
+                if progress is not None:
+                    progress(1)
+                continue
+            if not len(arrays.steps):
+                report.refused.append((p.name, "holds no frame (/observation/image); an "
+                                               "episode without frames is not indexed"))
+                if progress is not None:
+                    progress(1)
+                continue
             entry = _Entry(p.name, st.st_size, st.st_mtime_ns, file_sha256(p), _meta_of(arrays),
                            arrays=arrays)
             report.read += 1
@@ -313,6 +339,11 @@ def build_index(folder: str | Path, *, config: BuildConfig | None = None, full: 
         entries.append(entry)
         if progress is not None:
             progress(1)
+    if not entries:
+        first, why = report.refused[0]
+        raise DatasetError(f"{root}: every episode file was refused ({len(report.refused)}), "
+                           f"e.g. {first}: {why}; nothing was indexed")
+    d.mkdir(exist_ok=True)
 
     shapes: dict[tuple[int, ...], list[str]] = {}
     for e in entries:
@@ -323,11 +354,28 @@ def build_index(folder: str | Path, *, config: BuildConfig | None = None, full: 
                            "dataset holds one image shape — move the others to their own "
                            "folder")
     image_shape = next(iter(shapes))
+    refused = {name: why for name, why in report.refused}
+    refused_files = []
+    for p in files:
+        if p.name in refused:
+            with contextlib.suppress(OSError):
+                st = p.stat()
+                refused_files.append({"file": p.name, "size_bytes": st.st_size,
+                                      "mtime_ns": st.st_mtime_ns, "reason": refused[p.name]})
     _write_index(d, entries, image_shape, cfg, old_frames, old_context, old_transitions,
-                 report)
+                 report, refused_files)
     report.episodes = len(entries)
     report.seconds = time.perf_counter() - t0
     return report
+
+
+def _reason(p: Path, exc: DatasetError) -> str:
+    """The refusal without the path (the report names the file)."""
+    text = str(exc)
+    for prefix in (f"{p}: ", f"{p} "):
+        if text.startswith(prefix):
+            return text[len(prefix):]
+    return text
 
 
 def _reuse(name: str, st: os.stat_result, digest: str, prev: dict[str, Any]) -> _Entry:
@@ -349,7 +397,7 @@ def _old_rows(old_transitions: pa.Table, offset: int, n: int) -> dict[str, np.nd
 def _write_index(d: Path, entries: list[_Entry], image_shape: tuple[int, ...],
                  cfg: BuildConfig, old_frames: np.ndarray | None,
                  old_context: np.ndarray | None, old_transitions: pa.Table | None,
-                 report: BuildReport) -> None:
+                 report: BuildReport, refused: list[dict[str, Any]]) -> None:
     action_cols, action_maps = _columns("action", [tuple(e.meta["action_names"])
                                                    for e in entries])
     state_cols, state_maps = _columns("state", [tuple(e.meta["state_names"]) for e in entries])
@@ -459,6 +507,7 @@ def _write_index(d: Path, entries: list[_Entry], image_shape: tuple[int, ...],
         "streams": report.streams,
         "labelled_transitions": int(np.sum(transitions.column("has_action").to_numpy())),
         "episode_files": [[r["file"], r["sha256"]] for r in ep_rows],
+        "refused": refused,
         "files": dict(sorted(files.items()))}
     fsync_dir(d)
     _write_bytes(prov_path, _json_bytes(provenance))

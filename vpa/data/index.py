@@ -21,7 +21,9 @@ written last, so a crash can never leave an index that looks valid but is not):
 - ``stats.json``: mean/std/min/max/count of every action and state column (normalisation).
 - ``splits.json``: train/val episode ids, per stream, deterministic from ``seed``.
 - ``provenance.json``: ``index_sha256`` (over the episodes' file hashes, in order — what a
-  training run records), counts, the build config, and the sha256/size of every index file.
+  training run records), counts, the build config, the sha256/size of every index file, and
+  ``refused``: the episode files left out (malformed, or without frames), with size, mtime
+  and the reason.
 
 Incremental: an episode whose size and mtime are unchanged is not read; one whose size or mtime
 changed is hashed, and re-read only when its sha256 changed. Unchanged frames are copied from
@@ -161,6 +163,9 @@ class DatasetIndex:
                          zip(self.episodes.column("size_bytes").to_pylist(),
                              self.episodes.column("mtime_ns").to_pylist(), strict=True),
                          strict=True))
+        # a file refused by the build, still as it was then, is not news
+        for rec in self.provenance.get("refused", []):
+            known.setdefault(rec["file"], (rec["size_bytes"], rec["mtime_ns"]))
         now = {p.name: p for p in list_episodes(self.folder)}
         new = sorted(set(now) - set(known))
         removed = sorted(set(known) - set(now))

@@ -27,8 +27,9 @@ from vpa.constants import (
     TOPIC_IMAGE,
 )
 from vpa.errors import DatasetError, LogReadError
+from vpa.log.checks import episode_problems
 from vpa.log.metadata import EpisodeFacts
-from vpa.log.scan import MAGIC, Scan, scan
+from vpa.log.scan import MAGIC, AttachmentCrcError, Scan, scan
 
 LFS_POINTER = b"version https://git-lfs.github.com/spec/"
 STATUS_PARTIAL = "partial"  # shown for a .partial file: an unfinished recording, not data
@@ -222,6 +223,9 @@ def inspect_file(path: str | Path) -> FileInfo:
     p = Path(path)
     if p.is_dir():
         raise LogReadError(f"{p}: is a folder; `vpa info` describes a folder with inspect_folder")
+    if p.exists() and not p.is_file():  # reading a FIFO or device would block or never end
+        raise LogReadError(f"{p}: not a regular file (a FIFO, socket or device); give an "
+                           ".mcap file or a dataset folder")
     try:
         data = p.read_bytes()
     except FileNotFoundError:
@@ -231,6 +235,9 @@ def inspect_file(path: str | Path) -> FileInfo:
     _check_bytes(p, data)
     s = scan(p, allow_truncated=True)
     is_partial = p.name.endswith(PARTIAL_SUFFIX)
+    if s.error.startswith(AttachmentCrcError.__name__):
+        raise LogReadError(f"{p}: {s.error.split(': ', 1)[1]}; the file is corrupt: restore "
+                           "it from a copy")
     if not s.complete and not is_partial:
         raise LogReadError(
             f"{p}: MCAP file cut short or corrupt after {len(s.messages)} complete messages "
@@ -284,6 +291,7 @@ def _episode(p: Path, s: Scan, is_partial: bool) -> tuple[EpisodeInfo | None, st
         facts = EpisodeFacts.from_record(records[0], where=str(p))
     except LogReadError as exc:
         return None, str(exc)
+    problems = episode_problems(p, s, facts, finished=not is_partial and s.complete)
     status_records = s.metadata_named(META_STATUS)
     last = status_records[-1] if status_records else {}
     status = STATUS_PARTIAL if is_partial else last.get("status", STATUS_INCOMPLETE)
@@ -295,7 +303,8 @@ def _episode(p: Path, s: Scan, is_partial: bool) -> tuple[EpisodeInfo | None, st
     frames = sum(1 for m in s.messages if m.channel_id in image_ids)
     sync = facts.extra.get("sync") if isinstance(facts.extra, dict) else None
     return EpisodeInfo(facts.episode_id, facts.stream, facts.domain, facts.source, status,
-                       steps, frames, dict(sync) if isinstance(sync, dict) else {}), ""
+                       steps, frames, dict(sync) if isinstance(sync, dict) else {}), (
+                           f"{p}: " + "; ".join(problems) if problems else "")
 
 
 def _layout(data: bytes) -> Layout:

@@ -30,7 +30,7 @@ _OP_ATTACHMENT = 0x09
 _OP_FOOTER = 0x02
 
 
-class _BadAttachment(Exception):
+class AttachmentCrcError(Exception):
     """An attachment whose CRC does not match its bytes (mcap's reader does not check)."""
 
 
@@ -52,7 +52,7 @@ def _check_attachment_crcs(data: bytes) -> None:
             if crc != 0 and actual != crc:
                 (name_len,) = struct.unpack_from("<I", body, 16)
                 name = bytes(body[20 : 20 + name_len]).decode("utf-8", "replace")
-                raise _BadAttachment(f"attachment {name!r} fails its CRC ({actual:#010x}, "
+                raise AttachmentCrcError(f"attachment {name!r} fails its CRC ({actual:#010x}, "
                                      f"recorded {crc:#010x}); its bytes were altered")
         pos = end
 
@@ -143,9 +143,9 @@ def scan(path: str | Path, *, allow_truncated: bool = False) -> Scan:
         out.complete = True
     except (McapError, ValueError, struct.error, EOFError, MemoryError, IndexError,
             KeyError, UnicodeDecodeError, OverflowError, RuntimeError, _ZstdError,
-            _BadAttachment) as exc:
+            AttachmentCrcError) as exc:
         out.error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
-        if isinstance(exc, _BadAttachment) and not allow_truncated:
+        if isinstance(exc, AttachmentCrcError) and not allow_truncated:
             raise LogReadError(f"{p}: {exc}; the file is corrupt: restore it from a copy"
                                ) from None
         if not allow_truncated:
