@@ -158,15 +158,44 @@ def test_refuses_when_the_final_name_is_not_an_episode(tmp_dataset: Path, make_e
     assert final.read_bytes() == b"something else" and partial.exists()
 
 
-def test_stale_temporary_file_is_reported(tmp_dataset: Path, make_episode) -> None:
+def test_temporary_files_of_a_killed_recovery_do_not_block(tmp_dataset: Path,
+                                                           make_episode) -> None:
     partial = make_episode(tmp_dataset, episode_id="z", finish=False)
-    stale = tmp_dataset / "z.mcap.recovering.partial"
-    stale.write_bytes(b"half")
-    with pytest.raises(LogWriteError, match=r"z\.mcap\.recovering\.partial exists: another "
-                                            r"`vpa recover`"):
-        recover(partial)
-    assert partial.exists() and stale.read_bytes() == b"half"
-    assert not (tmp_dataset / "z.mcap").exists()
+    for name in ("z.mcap.recovering.partial", "z.mcap.recovering"):
+        (tmp_dataset / name).write_bytes(b"half")  # what a SIGKILL inside recover leaves
+    r = recover_partial(partial)
+    assert r.action == "recovered" and EpisodeReader(r.episode).steps == 4
+    assert sorted(os.listdir(tmp_dataset)) == ["z.mcap"]
+
+
+def test_a_running_recovery_is_not_raced(tmp_dataset: Path, make_episode) -> None:
+    import fcntl
+
+    partial = make_episode(tmp_dataset, episode_id="w", finish=False)
+    with partial.open("rb") as held:
+        fcntl.flock(held.fileno(), fcntl.LOCK_EX)  # another `vpa recover` of it
+        with pytest.raises(LogWriteError, match=r"another `vpa recover` of it is running"):
+            recover(partial)
+    assert sorted(os.listdir(tmp_dataset)) == ["w.mcap.partial"]
+    assert recover(partial) == tmp_dataset / "w.mcap"
+
+
+def test_a_partial_without_a_step_is_left_alone(tmp_dataset: Path,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    facts = EpisodeFacts(episode_id="none", stream="labelled", domain="d", source="sim",
+                         image_shape=(16, 16, 3))
+    w = EpisodeWriter(tmp_dataset, facts, spec_text=None).open()
+    w.event(0, "reset", {"seed": 1})
+    w.abort()  # died after the header and the reset event, before the first frame
+    partial = tmp_dataset / "none.mcap.partial"
+    before = partial.read_bytes()
+    assert main(["recover", str(partial)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"vpa recover: error: {partial}: holds no step (no complete "
+                   "/observation/image message of 1 complete messages): nothing to recover; "
+                   "the partial is left as it is (delete it if the recording is of no use)")
+    assert sorted(os.listdir(tmp_dataset)) == ["none.mcap.partial"]
+    assert partial.read_bytes() == before
 
 
 def test_cli_recovers_a_folder(tmp_dataset: Path, make_episode,
@@ -189,3 +218,45 @@ def test_cli_recovers_a_folder(tmp_dataset: Path, make_episode,
     assert sorted(os.listdir(tmp_dataset)) == ["done.mcap", "p1.mcap", "p2.mcap"]
     assert main(["recover", str(tmp_dataset)]) == 0
     assert "nothing to recover" in capsys.readouterr().out
+
+
+_KILL_AT = r"""
+import os, signal, sys
+import vpa.log.container as container
+import vpa.log.recover as recover
+partial, point = sys.argv[1], sys.argv[2]
+def die():
+    os.kill(os.getpid(), signal.SIGKILL)
+if point == "writing":  # the temporary .recovering.partial is half written
+    flush = container.McapFile.flush
+    container.McapFile.flush = lambda self: (flush(self), die())
+elif point == "written":  # the temporary file is finished as <id>.mcap.recovering
+    close = container.McapFile.close
+    container.McapFile.close = lambda self: (close(self), die())
+elif point == "linked":  # <id>.mcap is linked, the temporary name not yet removed
+    recover.publish = lambda a, b: (os.link(a, b), die())
+elif point == "published":  # <id>.mcap is published, the partial not yet removed
+    publish = recover.publish
+    recover.publish = lambda a, b: (publish(a, b), die())
+recover.recover(partial)
+"""
+
+
+@pytest.mark.parametrize("point", ["writing", "written", "linked", "published"])
+def test_sigkill_during_recover_never_blocks_the_next(tmp_dataset: Path, make_episode,
+                                                      point: str) -> None:
+    """A real SIGKILL at each stage of a recovery; the next `vpa recover` finishes the job."""
+    import subprocess
+    import sys
+
+    partial = make_episode(tmp_dataset, episode_id="k", steps=400, finish=False)
+    proc = subprocess.run([sys.executable, "-c", _KILL_AT, str(partial), point],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == -9, proc.stderr
+    left = sorted(os.listdir(tmp_dataset))
+    assert len(left) >= 2 and "k.mcap.partial" in left  # the kill landed mid-recovery
+    force = ["--force-remove-leftover"] if point in ("linked", "published") else []
+    assert main(["recover", *force, str(partial)]) == 0
+    assert sorted(os.listdir(tmp_dataset)) == ["k.mcap"]
+    ep = EpisodeReader(tmp_dataset / "k.mcap")
+    assert (ep.status, ep.steps) == (STATUS_RECOVERED, 400)

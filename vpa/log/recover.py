@@ -7,7 +7,12 @@ that reached the disk whole) is rewritten with its original log time and sequenc
 together with the ``vpa.episode`` facts and the attachments, into a new file that ends with a
 ``vpa.status`` record of status ``recovered``. The new file is written under a temporary name,
 finished, fsynced, read back, and published with the no-overwrite rule of the container layer;
-only then is the partial removed. Nothing existing is ever overwritten.
+only then is the partial removed. Nothing existing is ever overwritten. A partial without a
+complete observation frame holds no step: it is refused and left as it is.
+
+One recovery of a partial runs at a time (an advisory lock on the partial, which the kernel
+drops when the process dies); the temporary files a killed recovery left are removed by the
+next one, so a kill never blocks a retry.
 
 A partial beside an existing complete episode holding the same recording is a *leftover* of a
 crash between publishing and removing the partial; it is removed only on request
@@ -17,7 +22,9 @@ crash between publishing and removing the partial; it is removed only on request
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import os
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,6 +36,7 @@ from vpa.constants import (
     SCHEMA_ENCODING,
     STATUS_RECOVERED,
     STATUSES,
+    TOPIC_IMAGE,
 )
 from vpa.errors import LogReadError, LogWriteError
 from vpa.log.container import McapFile, final_path, fsync_dir, partial_path, publish
@@ -81,10 +89,12 @@ def recover(partial: str | Path, *, force_remove_leftover: bool = False,
         The episode file.
 
     Raises:
-        LogReadError: not a ``.partial``, not MCAP, or no ``vpa.episode`` record (the recording
-            died before its header: nothing is recoverable).
+        LogReadError: not a ``.partial``, not MCAP, no ``vpa.episode`` record (the recording
+            died before its header: nothing is recoverable), or no complete observation frame
+            (no step: the partial is left as it is).
         LogWriteError: ``<id>.mcap`` already exists (a leftover partial, or a different file),
-            or the new file could not be written or verified.
+            another recovery of the partial is running, or the new file could not be written
+            or verified.
     """
     return recover_partial(partial, force_remove_leftover=force_remove_leftover,
                            compression=compression).episode
@@ -100,8 +110,36 @@ def recover_partial(partial: str | Path, *, force_remove_leftover: bool = False,
     if not p.is_file():
         raise LogReadError(f"{p}: no such file")
     final = final_path(p)
-    if final.exists() or final.is_symlink():
-        return _leftover(p, final, force_remove_leftover)
+    with _exclusive(p):
+        temp = final.with_name(final.name + TEMP_SUFFIX)
+        for q in (temp, partial_path(temp)):  # left by a killed recovery: we hold the lock
+            with contextlib.suppress(FileNotFoundError):
+                q.unlink()
+        if final.exists() or final.is_symlink():
+            return _leftover(p, final, force_remove_leftover)
+        return _recover(p, final, temp, compression)
+
+
+@contextlib.contextmanager
+def _exclusive(p: Path) -> Iterator[None]:
+    """Hold an advisory lock on the partial: one recovery of it at a time. The kernel drops
+    the lock when the process dies, so a killed recovery never blocks the next one."""
+    try:
+        fd = os.open(p, os.O_RDONLY)
+    except OSError as exc:
+        raise LogReadError(f"{p}: cannot open ({exc.strerror or exc})") from exc
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise LogWriteError(f"{p}: another `vpa recover` of it is running; wait for it"
+                                ) from None
+        yield
+    finally:
+        os.close(fd)
+
+
+def _recover(p: Path, final: Path, temp: Path, compression: str) -> Recovery:
     s = _scan_partial(p)
     facts_record = s.metadata_named(META_EPISODE)[0]
     for ch in s.channels.values():
@@ -113,12 +151,11 @@ def recover_partial(partial: str | Path, *, force_remove_leftover: bool = False,
                 f"{sch.encoding if sch else 'no schema'!r}, not {MESSAGE_ENCODING}/"
                 f"{SCHEMA_ENCODING}; not a vpa recording, nothing was changed")
 
-    temp = final.with_name(final.name + TEMP_SUFFIX)
-    for q in (temp, partial_path(temp)):
-        if q.exists():
-            raise LogWriteError(f"{q} exists: another `vpa recover` of {p.name} is running, or "
-                                f"one crashed; when none is running, delete {q} and retry")
     kept, dropped = _kept(s)
+    if not any(topic == TOPIC_IMAGE for topic, _, _, _ in kept):
+        raise LogReadError(f"{p}: holds no step (no complete {TOPIC_IMAGE} message of "
+                           f"{len(kept)} complete messages): nothing to recover; the partial is "
+                           "left as it is (delete it if the recording is of no use)")
     steps = max((seq for _, seq, _, _ in kept), default=-1) + 1
     f = McapFile(temp, compression=compression)
     try:
