@@ -192,7 +192,7 @@ def test_a_partial_without_a_step_is_left_alone(tmp_dataset: Path,
     assert main(["recover", str(partial)]) == 2
     err = capsys.readouterr().err.strip()
     assert err == (f"vpa recover: error: {partial}: holds no step (no complete "
-                   "/observation/image message of 1 complete messages): nothing to recover; "
+                   "/observation/image message of 1 complete messages), so nothing is recoverable; "
                    "the partial is left as it is (delete it if the recording is of no use)")
     assert sorted(os.listdir(tmp_dataset)) == ["none.mcap.partial"]
     assert partial.read_bytes() == before

@@ -17,6 +17,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from vpa.errors import LogReadError, LogWriteError
 from vpa.log.dataset import list_episodes, list_partials
@@ -36,24 +37,30 @@ def _popen(spec: Path, out: Path, *extra: str) -> subprocess.Popen[str]:
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def test_two_recorders_into_one_folder(tmp_path: Path, write_spec: Callable[..., Path]) -> None:
+@pytest.mark.parametrize("add", [False, True])
+def test_two_recorders_into_one_folder(tmp_path: Path, write_spec: Callable[..., Path],
+                                       add: bool) -> None:
+    """Two recorders of one spec share its 120 episodes; with --add each adds 120."""
     spec = write_spec(domain="block-wall", episodes=120, steps=4)
     out = tmp_path / "shared"
-    procs = [_popen(spec, out, "--json"), _popen(spec, out, "--json", "--workers", "2")]
+    extra = ["--add"] if add else []
+    procs = [_popen(spec, out, "--json", *extra),
+             _popen(spec, out, "--json", "--workers", "2", *extra)]
     summaries = []
     for p in procs:
         stdout, stderr = p.communicate(timeout=120)
         assert p.returncode == 0, stderr
         summaries.append(json.loads(stdout))
     a, b = (set(s["episode_ids"]) for s in summaries)
-    assert len(a) == len(b) == 120
+    if add:
+        assert len(a) == len(b) == 120
     assert not a & b  # no episode recorded twice
     finished = list_episodes(out)
     assert {p.name.removesuffix(".mcap") for p in finished} == a | b
     # Indices are dense: each recorder skipped what the other had claimed.
     indices = sorted(parse_episode_id(p.name.removesuffix(".mcap"))[3]  # type: ignore[index]
                      for p in finished)
-    assert indices == list(range(240))
+    assert indices == list(range(240 if add else 120))
     assert list_partials(out) == []
     for path in finished[::17]:
         assert EpisodeReader(path).status == "complete"
@@ -109,7 +116,7 @@ def test_sigkill_at_random_moments(tmp_path: Path, write_spec: Callable[..., Pat
             ep_id = partial.name.removesuffix(".mcap.partial")
             try:
                 episode = recover(partial)
-            except LogReadError as exc:  # killed before its header reached the disk
+            except LogReadError as exc:  # killed before its header or first frame reached disk
                 assert "nothing is recoverable" in str(exc)
                 assert partial.stat().st_size < 4096
                 partial.unlink()

@@ -75,13 +75,31 @@ def test_cli_record_prints_a_json_summary(tmp_path: Path,
 
 @pytest.mark.parametrize(("args", "message"), [
     (["--workers", "0"], r"vpa record: error: --workers 0: must be >= 1"),
-    (["--episodes", "0"], r"vpa record: error: .*: --episodes 0: must be >= 1"),
+    (["--episodes", "0"], r"vpa record: error: .*: --episodes 0: must be in \[1, 1000000\]"),
+    (["--episodes", str(10**20)],
+     r"vpa record: error: .*: --episodes 100000000000000000000: must be in \[1, 1000000\]"),
 ])
 def test_cli_record_errors_are_one_line(args: list[str], message: str, tmp_path: Path,
                                         write_spec: Callable[..., Path]) -> None:
     run = run_vpa("record", write_spec(), "--out", tmp_path / "o", *args)
     assert run.returncode == 2
     assert re.fullmatch(message + r"\n", our_stderr(run.stderr)), run.stderr
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize(("params", "message"), [
+    ("table_size_m = 1e308", r"table_size_m=1e\+308"),
+    ('wall_x_m = "left"', r"wall_x_m='left'"),
+])
+def test_cli_record_physical_parameter_out_of_range(params: str, message: str, tmp_path: Path,
+                                                    write_spec: Callable[..., Path]) -> None:
+    spec = write_spec(params=params)
+    run = run_vpa("record", spec, "--out", tmp_path / "o", "--no-progress")
+    assert run.returncode == 2
+    err = our_stderr(run.stderr)
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert re.search(rf"{re.escape(str(spec))}: source\.params: block-wall: .*{message}", err)
+    assert not (tmp_path / "o").exists()
 
 
 def test_cli_record_bad_spec_exits_2_naming_the_key(tmp_path: Path) -> None:

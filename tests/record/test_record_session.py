@@ -140,7 +140,9 @@ def test_rerun_adds_episodes_and_never_overwrites(tmp_path: Path,
     spec = tiny_spec(episodes=3, steps=2)
     first = record(spec, tmp_path, progress=False)
     before = _digest(tmp_path)
-    second = record(spec.with_overrides(episodes=2), tmp_path, progress=False)
+    again = record(spec, tmp_path, progress=False)  # nothing missing: nothing recorded
+    assert (again.episodes, again.present, again.episode_ids) == (0, 3, ())
+    second = record(spec.with_overrides(episodes=2), tmp_path, progress=False, add=True)
     assert [parse_episode_id(e)[3] for e in first.episode_ids] == [0, 1, 2]  # type: ignore[index]
     assert [parse_episode_id(e)[3] for e in second.episode_ids] == [3, 4]  # type: ignore[index]
     after = _digest(tmp_path)
@@ -150,6 +152,26 @@ def test_rerun_adds_episodes_and_never_overwrites(tmp_path: Path,
     other = record(spec.with_overrides(seed=9, episodes=1), tmp_path, progress=False)
     assert other.episode_ids == ("block-wall-labelled-s9-e00000",)
     assert next_index(tmp_path, "block-wall", "labelled", 0) == 5
+
+
+def test_rerun_of_a_killed_recording_finishes_it(tmp_path: Path,
+                                                 tiny_spec: Callable[..., RecorderSpec]) -> None:
+    spec = tiny_spec(episodes=5, steps=2)
+    record(spec, tmp_path, progress=False)
+    ids = [episode_id(spec.domain, spec.stream, spec.seed, i) for i in range(5)]
+    # what a killed run leaves: episode 1 cut short as a partial, 3 and 4 never started
+    (tmp_path / f"{ids[1]}.mcap").rename(tmp_path / f"{ids[1]}.mcap.partial")
+    for i in (3, 4):
+        (tmp_path / f"{ids[i]}.mcap").unlink()
+    kept = _digest(tmp_path)
+    rerun = record(spec, tmp_path, progress=False)
+    assert rerun.episode_ids == (ids[3], ids[4])
+    assert (rerun.present, rerun.skipped_partials) == (2, (ids[1],))
+    assert "skipped 1 index(es) held by a .partial (block-wall-labelled-s0-e00001)" in (
+        "\n".join(rerun.lines()))
+    after = _digest(tmp_path)
+    assert {k: after[k] for k in kept} == kept
+    assert len(list_episodes(tmp_path)) == 4
 
 
 def test_a_taken_index_is_skipped_not_overwritten(tmp_path: Path,
@@ -167,8 +189,11 @@ def test_a_taken_index_is_skipped_not_overwritten(tmp_path: Path,
     assert indices_present(tmp_path, spec.domain, spec.stream, spec.seed) == [1]
     assert indices_present(tmp_path, spec.domain, spec.stream, spec.seed,
                            finished_only=True) == []
-    summary = record(spec.with_overrides(episodes=2), tmp_path, progress=False)
+    summary = record(spec.with_overrides(episodes=2), tmp_path, progress=False, add=True)
     assert [parse_episode_id(e)[3] for e in summary.episode_ids] == [2, 3]  # type: ignore[index]
+    finish = record(spec.with_overrides(episodes=3), tmp_path, progress=False)
+    assert [parse_episode_id(e)[3] for e in finish.episode_ids] == [0]  # type: ignore[index]
+    assert finish.skipped_partials == (eid1,)
     assert partial.read_bytes() == b"someone else's recording"
 
 
@@ -221,6 +246,8 @@ def test_stopping_mid_episode_leaves_a_recoverable_partial(
     assert ep.steps == 4  # steps 0..3 were written before the fifth check
     done = EpisodeReader(recover(partial))
     assert done.status == "recovered" and done.steps == 4
-    # The index stays taken: a rerun continues after it.
-    assert record(spec.with_overrides(episodes=1), tmp_path, progress=False).episode_ids == (
-        episode_id(spec.domain, spec.stream, spec.seed, 1),)
+    # The recovered episode counts as present: a rerun of one episode has nothing to do,
+    # and --add continues after it.
+    assert record(spec.with_overrides(episodes=1), tmp_path, progress=False).present == 1
+    assert record(spec.with_overrides(episodes=1), tmp_path, progress=False,
+                  add=True).episode_ids == (episode_id(spec.domain, spec.stream, spec.seed, 1),)

@@ -118,9 +118,14 @@ BAD = {
         'source = "block-wall"\n' + _spec().split("[policy]")[1].join(["[policy]", ""]),
         r"source must be a table \(\[source\]\), got str"),
     "zero episodes": (
-        _spec(episodes=0), r"record\.episodes = 0: must be >= 1"),
+        _spec(episodes=0), r"record\.episodes = 0: must be in \[1, 1000000\]"),
+    "too many episodes": (
+        _spec(episodes=10**20), r"record\.episodes = 100000000000000000000: must be in "
+                                r"\[1, 1000000\]"),
     "zero steps": (
-        _spec(steps=0), r"record\.steps_per_episode = 0: must be >= 1"),
+        _spec(steps=0), r"record\.steps_per_episode = 0: must be in \[1, 10000\]"),
+    "too many steps": (
+        _spec(steps=10**9), r"record\.steps_per_episode = 1000000000: must be in \[1, 10000\]"),
     "negative seed": (
         _spec(seed=-1), r"record\.seed = -1: must be in \[0, 9223372036854775807\]"),
     "zero flush_every": (
@@ -199,7 +204,8 @@ def test_overrides_make_a_new_spec_and_are_recorded() -> None:
     assert (more.episodes, more.seed, more.overrides) == (9, 5, {"episodes": 9, "seed": 5})
     assert (spec.episodes, spec.seed) == (3, 0)  # frozen: the original is untouched
     assert more.sha256 == spec.sha256  # the text stays as written
-    with pytest.raises(SpecError, match=r"--episodes 0: must be >= 1; --seed -2: must be"):
+    with pytest.raises(SpecError,
+                       match=r"--episodes 0: must be in \[1, 1000000\]; --seed -2: must be"):
         spec.with_overrides(episodes=0, seed=-2)
 
 

@@ -132,7 +132,10 @@ def test_success_within_half(make: Callable[..., Env]) -> None:
     [
         ({"wall": "diagonal"}, r"wall='diagonal' is not allowed; choose one of \('fixed', "),
         ({"wall_x_m": 0.9}, "leaves the 1.6 m table"),
-        ({"max_offset_m": -0.1}, r"must be finite numbers > 0; got max_offset_m=-0.1"),
+        ({"max_offset_m": -0.1}, r"must be finite numbers in \(0, 100\]; got max_offset_m=-0.1"),
+        ({"table_size_m": 1e308}, r"must be finite numbers in \(0, 100\]; got table_size_m="),
+        ({"wall_x_m": "left"}, r"\[-100, 100\]; got wall_x_m='left'"),
+        ({"wall_y_m": float("nan")}, r"\[-100, 100\]; got wall_y_m=nan"),
     ],
 )
 def test_invalid_parameters_raise(make: Callable[..., Env], params: dict, match: str) -> None:

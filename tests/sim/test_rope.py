@@ -53,7 +53,7 @@ def test_rope_has_enough_links_of_constant_length(make: Callable[..., Env], name
     assert nodes.shape == (n + 1, 2)
     np.testing.assert_allclose(nodes[0], [-0.4, 0.0], atol=1e-6)  # the fixed end stays put
     np.testing.assert_allclose(np.linalg.norm(np.diff(nodes, axis=0), axis=1), LINK, rtol=1e-3)
-    with pytest.raises(SimError, match="n_links=10 is too few; use at least 15"):
+    with pytest.raises(SimError, match="n_links=10 is out of range; use 15 to 200"):
         make(name, n_links=10)
 
 

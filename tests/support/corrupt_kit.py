@@ -33,7 +33,7 @@ def _patched(record: dict[str, str], changes: dict[str, str | None]) -> dict[str
 
 
 def rewrite(src: Path, dst: Path, *, episode: dict[str, str | None] | None = None,
-            status: dict[str, str | None] | None | Any = _KEEP,
+            status: dict[str, str | None] | Any | None = _KEEP,
             step_of: Callable[[int], int] | None = None,
             attachment: bytes | None = None, drop_messages: bool = False) -> Path:
     """Copy episode ``src`` to ``dst`` with damage.

@@ -19,7 +19,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("spec", type=Path,
                         help="recorder spec, e.g. recorders/two-block-human.toml")
     parser.add_argument("--episodes", type=int, default=None,
-                        help="episodes to add (default: the spec's [record] episodes)")
+                        help="episodes the folder holds for this spec and seed when done "
+                             "(default: the spec's [record] episodes); the missing ones are "
+                             "recorded, so a rerun of a killed recording finishes it")
+    parser.add_argument("--add", action="store_true",
+                        help="record --episodes new episodes after the highest index present")
     parser.add_argument("--out", default=None,
                         help="dataset folder or URI, e.g. s3://bucket/prefix (default: "
                              "datasets/<domain>)")
@@ -45,9 +49,9 @@ def run(args: argparse.Namespace) -> int:
         from vpa.parallel import make_backend
 
         with make_backend(ray=args.ray) as backend:
-            summary = record(spec, out, progress=progress, backend=backend)
+            summary = record(spec, out, progress=progress, backend=backend, add=args.add)
     else:
-        summary = record(spec, out, workers=args.workers, progress=progress)
+        summary = record(spec, out, workers=args.workers, progress=progress, add=args.add)
     if args.json:
         print(json.dumps(summary.to_dict(), sort_keys=True))
     else:

@@ -276,9 +276,10 @@ def build_index(folder: str | Path, *, config: BuildConfig | None = None, full: 
         What was done.
 
     A malformed episode file (unreadable, inconsistent metadata, an episode id other than its
-    file name, so also a copy repeating another file's id) or one without a frame is left out and named in ``report.refused`` (and in
-    ``provenance.json``, so that the index is not stale because of it); the others are
-    indexed. The caller decides what a refusal means (``vpa build`` exits 1).
+    file name, so also a copy repeating another file's id) or one without a frame is left out
+    and named in ``report.refused`` (and in ``provenance.json``, so that the index is not
+    stale because of it); the others are indexed. The caller decides what a refusal means
+    (``vpa build`` exits 1).
 
     Raises:
         DatasetError: the folder is missing, has no episodes, every episode was refused,

@@ -144,7 +144,8 @@ def fact_problems(f: EpisodeFacts) -> list[str]:
     if not (isinstance(shape, tuple | list) and len(shape) == 3 and all(_is_int(v) for v in shape)
             and 1 <= shape[0] <= MAX_IMAGE_SIDE_PX and 1 <= shape[1] <= MAX_IMAGE_SIDE_PX
             and shape[2] in IMAGE_CHANNELS):
-        problems.append(f"image_shape {list(shape) if isinstance(shape, tuple | list) else shape!r} "
+        shown = list(shape) if isinstance(shape, tuple | list) else shape
+        problems.append(f"image_shape {shown!r} "
                         f"is not (H, W, C) with H, W integers in [1, {MAX_IMAGE_SIDE_PX}] and "
                         f"C one of {IMAGE_CHANNELS}")
     for name in ("env_params", "extra"):

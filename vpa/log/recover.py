@@ -154,8 +154,8 @@ def _recover(p: Path, final: Path, temp: Path, compression: str) -> Recovery:
     kept, dropped = _kept(s)
     if not any(topic == TOPIC_IMAGE for topic, _, _, _ in kept):
         raise LogReadError(f"{p}: holds no step (no complete {TOPIC_IMAGE} message of "
-                           f"{len(kept)} complete messages): nothing to recover; the partial is "
-                           "left as it is (delete it if the recording is of no use)")
+                           f"{len(kept)} complete messages), so nothing is recoverable; the "
+                           "partial is left as it is (delete it if the recording is of no use)")
     steps = max((seq for _, seq, _, _ in kept), default=-1) + 1
     f = McapFile(temp, compression=compression)
     try:

@@ -147,7 +147,7 @@ def demo_dataset(folder: str | Path = DEMO_FOLDER, *, labelled: int = 10,
         have = len(_finished(out, spec))
         if wanted > have:
             summary = record(spec.with_overrides(episodes=wanted - have), out,
-                             workers=workers, progress=progress)
+                             workers=workers, progress=progress, add=True)
             runs.append(summary)
             if summary.interrupted:
                 raise KeyboardInterrupt

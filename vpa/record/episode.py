@@ -5,8 +5,8 @@ from ``SeedSequence(S).spawn()[i]`` alone, so the same spec and seed give the sa
 actions whichever worker records it, and in whichever order. The name doubles as a claim:
 the episode writer creates ``<id>.mcap.partial`` exclusively and refuses an existing
 ``<id>.mcap``, so two recorders (or workers) can never record the same episode; the one that
-finds an index taken moves on to the next. A rerun of a spec into the same folder continues
-after the highest index present (finished or partial), so it adds episodes, never replaces.
+finds an index taken moves on to the next. A rerun of a spec into the same folder records the
+indices it lacks (see :mod:`vpa.record.recorder`); it never replaces.
 
 Per episode, in step order::
 

@@ -4,10 +4,14 @@
     summary = record(spec, "datasets/block-wall", workers=2)
     summary.episodes, summary.transitions, summary.transitions_per_s
 
-Workers pull episode indices from one shared counter that starts after the highest index
-already in the folder (:func:`vpa.record.episode.next_index`); an index another recorder has
-claimed is skipped. ``workers=1`` records in this process (no start-up cost); more workers
-are ``spawn``-ed processes, each with its own pybullet client. Stopping (Ctrl-C, SIGTERM, a
+A spec (and seed) names episodes ``0 .. episodes-1``; a run records the ones the folder does
+not hold yet, so a rerun of a killed recording finishes it instead of adding a full count. An
+index left as a ``.partial`` (a recorder died there, or another one is recording it) is
+skipped and named in the summary (``vpa recover`` turns it into an episode). ``add=True``
+records ``episodes`` new ones after the highest index present instead. Workers pull indices
+from one shared list or counter; an index another recorder has claimed is skipped.
+``workers=1`` records in this process (no start-up cost); more workers are ``spawn``-ed
+processes, each with its own pybullet client. Stopping (Ctrl-C, SIGTERM, a
 killed parent) leaves finished episodes and at most one ``.partial`` per worker.
 """
 
@@ -31,6 +35,8 @@ from vpa.log.remote import is_uri
 from vpa.record.episode import (
     EpisodeResult,
     Stopped,
+    episode_id,
+    indices_present,
     next_index,
     record_episode,
     signals_deferred,
@@ -62,6 +68,8 @@ class RecordSummary:
         interrupted: the run was stopped before finishing every episode.
         episode_ids: ids of the finished episodes, by index.
         cluster: where the episodes were recorded, when on a :mod:`vpa.parallel` backend.
+        present: episodes of the spec and seed the folder held already (finished).
+        skipped_partials: ids left alone because a ``.partial`` holds them.
     """
 
     spec: str
@@ -79,6 +87,8 @@ class RecordSummary:
     interrupted: bool = False
     episode_ids: tuple[str, ...] = field(default=(), repr=False)
     cluster: str = ""
+    present: int = 0
+    skipped_partials: tuple[str, ...] = ()
 
     @property
     def transitions_per_s(self) -> float:
@@ -94,18 +104,28 @@ class RecordSummary:
                 "seconds": round(self.seconds, 3),
                 "transitions_per_s": round(self.transitions_per_s, 1),
                 "workers": self.workers, "interrupted": self.interrupted,
-                "episode_ids": list(self.episode_ids), "cluster": self.cluster}
+                "episode_ids": list(self.episode_ids), "cluster": self.cluster,
+                "present": self.present, "skipped_partials": list(self.skipped_partials)}
 
     def lines(self) -> list[str]:
         """Human-readable summary."""
         mib = self.size_bytes / 2**20
         head = "interrupted: " if self.interrupted else ""
-        return [f"{head}{self.episodes}/{self.requested} {self.stream} episodes of "
-                f"{self.domain} ({self.spec}, seed {self.seed}) in {self.folder}",
-                f"{self.transitions} transitions, {self.frames} frames, {mib:.2f} MiB, "
-                f"{self.seconds:.1f} s, {self.transitions_per_s:.0f} transitions/s "
-                f"({self.workers} worker{'s' if self.workers > 1 else ''}"
-                + (f" on {self.cluster})" if self.cluster else ")")]
+        had = f" ({self.present} were there already)" if self.present else ""
+        out = [f"{head}{self.episodes}/{self.requested - self.present} {self.stream} episodes "
+               f"of {self.domain} ({self.spec}, seed {self.seed}) in {self.folder}{had}",
+               f"{self.transitions} transitions, {self.frames} frames, {mib:.2f} MiB, "
+               f"{self.seconds:.1f} s, {self.transitions_per_s:.0f} transitions/s "
+               f"({self.workers} worker{'s' if self.workers > 1 else ''}"
+               + (f" on {self.cluster})" if self.cluster else ")")]
+        if self.skipped_partials:
+            names = ", ".join(self.skipped_partials[:5])
+            more = f" and {len(self.skipped_partials) - 5} more" if len(
+                self.skipped_partials) > 5 else ""
+            out.append(f"skipped {len(self.skipped_partials)} index(es) held by a .partial "
+                       f"({names}{more}): another recorder is on them, or one died there; "
+                       f"`vpa recover {self.folder}` turns them into episodes")
+        return out
 
 
 # --- the work loop, shared by the in-process path and the worker processes ------------------
@@ -129,6 +149,42 @@ class _Claims:
         self.remaining += 1
 
 
+@dataclass
+class _ListClaims:
+    """Hands out the indices of a list, once each (in one process)."""
+
+    todo: list[int]
+    pos: int = 0
+
+    def claim(self) -> int | None:
+        if self.pos >= len(self.todo):
+            return None
+        self.pos += 1
+        return self.todo[self.pos - 1]
+
+    def release(self) -> None:  # another recorder recorded that index: it is not missing
+        pass
+
+
+class _SharedListClaims:
+    """The same over processes: the list and a position behind one lock."""
+
+    def __init__(self, ctx: Any, todo: list[int]) -> None:
+        self.lock = ctx.Lock()
+        self.todo = ctx.Array("q", todo, lock=False)
+        self.pos_v = ctx.Value("q", 0, lock=False)
+
+    def claim(self) -> int | None:
+        with self.lock:
+            if self.pos_v.value >= len(self.todo):
+                return None
+            self.pos_v.value += 1
+            return int(self.todo[self.pos_v.value - 1])
+
+    def release(self) -> None:
+        pass
+
+
 class _SharedClaims:
     """The same over processes: two shared integers behind one lock."""
 
@@ -150,7 +206,10 @@ class _SharedClaims:
             self.remaining_v.value += 1
 
 
-def _work(env: Any, spec: RecorderSpec, folder: Path, claims: _Claims | _SharedClaims,
+_AnyClaims = _Claims | _SharedClaims | _ListClaims | _SharedListClaims
+
+
+def _work(env: Any, spec: RecorderSpec, folder: Path, claims: _AnyClaims,
           report: Callable[[EpisodeResult], None], check: Callable[[], None]) -> None:
     from vpa.record.policies import make_policy
 
@@ -165,7 +224,7 @@ def _raise_stop(signum: int, frame: Any) -> None:
     raise Stopped(f"signal {signum}")
 
 
-def _worker_main(spec: RecorderSpec, folder: str, claims: _SharedClaims, results: Any,
+def _worker_main(spec: RecorderSpec, folder: str, claims: _AnyClaims, results: Any,
                  parent_pid: int) -> None:
     """Entry point of a worker process: record until the quota is met, report each episode."""
     signal.signal(signal.SIGTERM, _raise_stop)
@@ -216,8 +275,8 @@ def _sigterm_as_interrupt() -> Iterator[None]:
 def record(spec: RecorderSpec, folder: str | Path, *, workers: int = 1,
            progress: bool | None = None,
            on_episode: Callable[[EpisodeResult], None] | None = None,
-           backend: Backend | None = None) -> RecordSummary:
-    """Record ``spec.episodes`` new episodes of ``spec`` into ``folder``.
+           backend: Backend | None = None, add: bool = False) -> RecordSummary:
+    """Record the episodes ``0 .. spec.episodes-1`` of ``spec`` that ``folder`` lacks.
 
     Args:
         spec: the recorder spec (apply ``--episodes``/``--seed`` with ``with_overrides``).
@@ -228,6 +287,7 @@ def record(spec: RecorderSpec, folder: str | Path, *, workers: int = 1,
         backend: run one task per episode there instead (e.g. Ray; ``workers`` is then
             unused; see :mod:`vpa.record.distributed`). A ``folder`` on object storage
             (``s3://...``, :mod:`vpa.log.remote`) is recorded that way too.
+        add: record ``spec.episodes`` new episodes after the highest index present instead.
 
     Returns:
         The summary. A run stopped by Ctrl-C/SIGTERM returns it with ``interrupted`` set
@@ -253,15 +313,16 @@ def record(spec: RecorderSpec, folder: str | Path, *, workers: int = 1,
     if workers < 1:
         raise errors.SpecError(f"--workers {workers}: must be >= 1")
     out = Path(folder)
+    t0 = time.perf_counter()
+    env = check_env(spec)  # fail early, in this process, on bad parameters: before any folder
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
+        env.close()
         raise LogWriteError(f"{out}: cannot create the dataset folder ({exc})") from exc
-    t0 = time.perf_counter()
-    env = check_env(spec)  # fail early, in this process, on bad parameters
-    start = next_index(out, spec.domain, spec.stream, spec.seed)
+    todo, present, skipped = _missing(out, spec, add)
     done: list[EpisodeResult] = []
-    bar = tqdm(total=spec.transitions, unit="tr", desc=spec.name, leave=False,
+    bar = tqdm(total=len(todo) * spec.steps_per_episode, unit="tr", desc=spec.name, leave=False,
                disable=None if progress is None else not progress, dynamic_ncols=True)
 
     def report(result: EpisodeResult) -> None:
@@ -275,13 +336,15 @@ def record(spec: RecorderSpec, folder: str | Path, *, workers: int = 1,
     try:
         with _sigterm_as_interrupt():
             if workers == 1:
+                claims: _AnyClaims = (_Claims(todo[0], len(todo)) if add and todo
+                                      else _ListClaims(todo))
                 try:
-                    _work(env, spec, out, _Claims(start, spec.episodes), report, lambda: None)
+                    _work(env, spec, out, claims, report, lambda: None)
                 finally:
                     env.close()
             else:
                 env.close()
-                _run_workers(spec, out, start, workers, report)
+                _run_workers(spec, out, todo, add, workers, report)
     except (KeyboardInterrupt, Stopped):
         interrupted = True
     finally:
@@ -293,17 +356,35 @@ def record(spec: RecorderSpec, folder: str | Path, *, workers: int = 1,
         transitions=sum(r.transitions for r in done), frames=sum(r.frames for r in done),
         size_bytes=sum(r.size_bytes for r in done), seconds=time.perf_counter() - t0,
         workers=workers, interrupted=interrupted,
-        episode_ids=tuple(r.episode_id for r in done))
+        episode_ids=tuple(r.episode_id for r in done), present=present,
+        skipped_partials=skipped)
 
 
-def _run_workers(spec: RecorderSpec, out: Path, start: int, workers: int,
+def _missing(out: Path, spec: RecorderSpec, add: bool) -> tuple[list[int], int, tuple[str, ...]]:
+    """(indices to record, finished episodes already there, ids a partial holds)."""
+    args = (out, spec.domain, spec.stream, spec.seed)
+    if add:
+        start = next_index(*args)
+        return list(range(start, start + spec.episodes)), 0, ()
+    taken = set(indices_present(*args))
+    finished = set(indices_present(*args, finished_only=True))
+    todo = [i for i in range(spec.episodes) if i not in taken]
+    skipped = tuple(episode_id(spec.domain, spec.stream, spec.seed, i)
+                    for i in sorted(taken - finished) if i < spec.episodes)
+    return todo, sum(1 for i in finished if i < spec.episodes), skipped
+
+
+def _run_workers(spec: RecorderSpec, out: Path, todo: list[int], add: bool, workers: int,
                  report: Callable[[EpisodeResult], None]) -> None:
+    if not todo:
+        return
     ctx = mp.get_context("spawn")
-    claims = _SharedClaims(ctx, start, spec.episodes)
+    claims: _AnyClaims = (_SharedClaims(ctx, todo[0], len(todo)) if add
+                          else _SharedListClaims(ctx, todo))
     results = ctx.Queue()
     procs = [ctx.Process(target=_worker_main, name=f"vpa-record-{i}",
                          args=(spec, str(out), claims, results, os.getpid()), daemon=True)
-             for i in range(min(workers, spec.episodes))]
+             for i in range(min(workers, len(todo)))]
     for p in procs:
         p.start()
     running = len(procs)

@@ -15,8 +15,8 @@
 
     [record]
     stream = "labelled"          # must be the policy's stream (optional: defaults to it)
-    episodes = 100
-    steps_per_episode = 20       # transitions per episode (frames = steps + 1)
+    episodes = 100               # episodes 0..99; a rerun records the missing ones (<= 1e6)
+    steps_per_episode = 20       # transitions per episode (frames = steps + 1; <= 10000)
     seed = 0                     # episode i is seeded from SeedSequence(seed).spawn()[i]
     flush_every = 8              # steps between flushes (what a crash can lose at most)
     compression = "lz4"
@@ -48,6 +48,10 @@ COMPRESSIONS = ("none", "lz4", "zstd")
 """Chunk compressions of the episode files."""
 
 MAX_SEED = 2**63 - 1
+MAX_EPISODES = 1_000_000
+"""Most episodes one spec and seed name (indices and counters stay small integers)."""
+MAX_STEPS_PER_EPISODE = 10_000
+"""Most transitions per episode: a reader holds a whole episode file in memory."""
 
 
 @dataclass(frozen=True)
@@ -65,8 +69,10 @@ class RecorderSpec:
         policy: name of the policy moving the object (``[policy] name``): ``random-poke``
             (robot actions, recorded) or ``human`` (a hand moves it, no action recorded).
         stream: ``labelled`` or ``observation`` (``[record] stream``); fixed by the policy.
-        episodes: how many episodes one run records (``[record] episodes``).
-        steps_per_episode: transitions per episode; an episode has ``steps + 1`` frames.
+        episodes: the episodes ``0 .. episodes-1`` the spec and seed name (``[record]
+            episodes``, at most :data:`MAX_EPISODES`); a run records the missing ones.
+        steps_per_episode: transitions per episode, at most :data:`MAX_STEPS_PER_EPISODE`;
+            an episode has ``steps + 1`` frames.
         seed: the spec seed; episode ``i`` is seeded from ``SeedSequence(seed).spawn()[i]``,
             so the data depends on the seed and the index only, not on the worker count.
         flush_every: steps between flushes to the OS: what a killed recorder loses at most.
@@ -119,8 +125,9 @@ class RecorderSpec:
         problems = []
         changes: dict[str, Any] = {}
         if episodes is not None:
-            if episodes < 1:
-                problems.append(f"--episodes {episodes}: must be >= 1")
+            reason = _episode_count(episodes)
+            if reason:
+                problems.append(f"--episodes {episodes}: {reason}")
             changes["episodes"] = episodes
         if seed is not None:
             if not 0 <= seed <= MAX_SEED:
@@ -142,6 +149,15 @@ Check = Callable[[Any], str | None]
 
 def _positive(value: Any) -> str | None:
     return None if value >= 1 else "must be >= 1"
+
+
+def _episode_count(value: Any) -> str | None:
+    return None if 1 <= value <= MAX_EPISODES else f"must be in [1, {MAX_EPISODES}]"
+
+
+def _steps_count(value: Any) -> str | None:
+    return (None if 1 <= value <= MAX_STEPS_PER_EPISODE
+            else f"must be in [1, {MAX_STEPS_PER_EPISODE}]")
 
 
 def _seed_range(value: Any) -> str | None:
@@ -189,8 +205,8 @@ def _schema() -> dict[str, dict[str, _Key]]:
         "policy": {"name": _Key(str, check=_one_of(tuple(POLICIES), "policy"))},
         "record": {
             "stream": _Key(str, None, _one_of(RECORD_STREAMS, "stream")),
-            "episodes": _Key(int, check=_positive),
-            "steps_per_episode": _Key(int, check=_positive),
+            "episodes": _Key(int, check=_episode_count),
+            "steps_per_episode": _Key(int, check=_steps_count),
             "seed": _Key(int, check=_seed_range),
             "flush_every": _Key(int, 8, _positive),
             "compression": _Key(str, "lz4", _one_of(COMPRESSIONS, "compression")),

@@ -340,8 +340,17 @@ class Env(ABC):
             raise SimError(f"{self.name}: call reset() before using the environment")
 
 
+MAX_PARAM = 100.0
+"""Largest value of any size, distance, speed or duration parameter: the scenes are table
+tops a camera sees at 64 px; ``table_size_m = 1e308`` is a typo, not a scene."""
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
 def require_positive(domain: str, **values: float) -> None:
-    """Raise SimError naming every parameter that is not a finite number > 0.
+    """Raise SimError naming every parameter that is not a finite number in (0, MAX_PARAM].
 
     Args:
         domain: Domain name for the message.
@@ -353,13 +362,28 @@ def require_positive(domain: str, **values: float) -> None:
     bad = [
         f"{key}={value!r}"
         for key, value in values.items()
-        if isinstance(value, bool)
-        or not isinstance(value, (int, float))
-        or not np.isfinite(value)
-        or value <= 0
+        if not _is_number(value) or not np.isfinite(value) or not 0 < value <= MAX_PARAM
     ]
     if bad:
-        raise SimError(f"{domain}: parameters must be finite numbers > 0; got {', '.join(bad)}")
+        raise SimError(f"{domain}: parameters must be finite numbers in (0, {MAX_PARAM:g}]; got "
+                       f"{', '.join(bad)}")
+
+
+def require_number(domain: str, **values: float) -> None:
+    """Raise SimError naming every parameter that is not a finite number in
+    [-MAX_PARAM, MAX_PARAM] (positions, which may be negative).
+
+    Raises:
+        SimError: Listing every offending parameter at once.
+    """
+    bad = [
+        f"{key}={value!r}"
+        for key, value in values.items()
+        if not _is_number(value) or not np.isfinite(value) or abs(value) > MAX_PARAM
+    ]
+    if bad:
+        raise SimError(f"{domain}: parameters must be finite numbers in [-{MAX_PARAM:g}, "
+                       f"{MAX_PARAM:g}]; got {', '.join(bad)}")
 
 
 def require_choice(domain: str, key: str, value: object, allowed: tuple[str, ...]) -> None:

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from vpa.errors import SimError
-from vpa.sim.base import FloatArray, require_choice, require_positive
+from vpa.sim.base import FloatArray, require_choice, require_number, require_positive
 from vpa.sim.blocks import BlocksEnv, Rect
 from vpa.sim.render import IMAGE_SIZE_PX, RENDERERS, Rgb
 
@@ -69,6 +69,7 @@ class BlockWallConfig:
         require_choice("block-wall", "wall", self.wall, WALL_MODES)
         require_choice("block-wall", "wall_orientation", self.wall_orientation, WALL_ORIENTATIONS)
         require_choice("block-wall", "renderer", self.renderer, RENDERERS)
+        require_number("block-wall", wall_x_m=self.wall_x_m, wall_y_m=self.wall_y_m)
         require_positive(
             "block-wall",
             table_size_m=self.table_size_m,

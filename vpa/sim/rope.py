@@ -41,6 +41,7 @@ from vpa.sim.base import (
     ImageArray,
     connect_direct,
     require_choice,
+    require_number,
     require_positive,
 )
 from vpa.sim.blocks import Rect
@@ -59,6 +60,7 @@ from vpa.sim.render import (
 
 OBSTACLE_MODES = ("static", "moving")
 MIN_LINKS = 15
+MAX_LINKS = 200  # a pybullet body per link: more is a typo and a minutes-long reset
 
 TABLE_RGB: Rgb = (60, 60, 60)
 ROPE_RGB: Rgb = (235, 200, 40)
@@ -132,8 +134,10 @@ class RopeConfig:
         require_choice(domain, "renderer", self.renderer, RENDERERS)
         if isinstance(self.n_links, bool) or not isinstance(self.n_links, int):
             raise SimError(f"{domain}: n_links must be an int; got {self.n_links!r}")
-        if self.n_links < MIN_LINKS:
-            raise SimError(f"{domain}: n_links={self.n_links} is too few; use at least {MIN_LINKS}")
+        if not MIN_LINKS <= self.n_links <= MAX_LINKS:
+            raise SimError(f"{domain}: n_links={self.n_links} is out of range; use "
+                           f"{MIN_LINKS} to {MAX_LINKS}")
+        require_number(domain, anchor_x_m=self.anchor_x_m, anchor_y_m=self.anchor_y_m)
         require_positive(
             domain,
             link_length_m=self.link_length_m,
