@@ -69,8 +69,15 @@ def test_load_refuses_missing_and_foreign_files(tmp_path: Path) -> None:
         load_model(tmp_path)
     junk = tmp_path / "junk.pt"
     junk.write_bytes(b"not a checkpoint")
-    with pytest.raises(ModelError, match="not a readable vpa checkpoint"):
+    with pytest.raises(ModelError, match=r"junk\.pt: not a readable vpa checkpoint \(its bytes "
+                                         r"are not a torch checkpoint\)$"):
         load(junk)
+    cut = tmp_path / "cut.pt"
+    torch.save({"format": 1, "w": torch.zeros(64)}, cut)
+    cut.write_bytes(cut.read_bytes()[:100])
+    with pytest.raises(ModelError, match=r"cut short or corrupt: not a complete torch zip "
+                                         r"archive; restore or retrain it\)$"):
+        load(cut)
     other = tmp_path / "other.pt"
     torch.save({"weights": torch.zeros(2)}, other)
     with pytest.raises(ModelError, match="not a vpa checkpoint"):
@@ -88,6 +95,13 @@ def test_load_never_unpickles_code(tmp_path: Path, capsys: pytest.CaptureFixture
     path = tmp_path / "evil.pt"
     with open(path, "wb") as f:
         pickle.dump({"format": 1, "model": Payload()}, f, protocol=2)
-    with pytest.raises(ModelError, match="not a readable vpa checkpoint"):
+    with pytest.raises(ModelError, match="not a readable vpa checkpoint") as info:
         load(path)
     assert "code ran" not in capsys.readouterr().out
+    saved = tmp_path / "object.pt"
+    torch.save({"format": 1, "model": Payload()}, saved)
+    with pytest.raises(ModelError, match=r"it holds Python objects, not only tensors and plain "
+                                         r"values: .*vpa never unpickles code") as info2:
+        load(saved)
+    for message in (str(info.value), str(info2.value)):  # one line of ours, not torch's advice
+        assert "\n" not in message and "weights_only" not in message, message

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
 from pathlib import Path
 from typing import Any
 
@@ -54,10 +55,28 @@ def load(path: Path, map_location: str | torch.device = "cpu") -> dict[str, Any]
     try:
         payload = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as exc:  # torch raises assorted errors on a bad file
-        raise ModelError(f"{path}: not a readable vpa checkpoint ({exc})") from exc
+        raise ModelError(f"{path}: not a readable vpa checkpoint ({_why(exc)})") from None
     if not isinstance(payload, dict) or payload.get("format") != 1:
         raise ModelError(f"{path}: not a vpa checkpoint (format 1)")
     return payload
+
+
+def _why(exc: Exception) -> str:
+    """One line of ours for torch's refusal (whose message is a paragraph advising
+    ``weights_only=False``, which is exactly what a checkpoint must never need)."""
+    text = str(exc)
+    if isinstance(exc, pickle.UnpicklingError):
+        detail = text.split("WeightsUnpickler error:", 1)[-1] if (
+            "WeightsUnpickler error:" in text) else ""
+        first = next((ln.strip() for ln in detail.splitlines() if ln.strip()), "")
+        if first.startswith("Unsupported operand") or not first:
+            return "its bytes are not a torch checkpoint"
+        return (f"it holds Python objects, not only tensors and plain values: {first[:120]}; "
+                "vpa never unpickles code: use a checkpoint `vpa train` wrote")
+    if "zip archive" in text or "central directory" in text:
+        return "cut short or corrupt: not a complete torch zip archive; restore or retrain it"
+    first = next((ln.strip() for ln in text.splitlines() if ln.strip()), type(exc).__name__)
+    return first[:200]
 
 
 def checkpoint_path(path: str | Path) -> Path:
