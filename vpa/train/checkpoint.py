@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import os
 import pickle
+import re
 from pathlib import Path
 from typing import Any
 
@@ -71,8 +72,10 @@ def _why(exc: Exception) -> str:
         first = next((ln.strip() for ln in detail.splitlines() if ln.strip()), "")
         if first.startswith("Unsupported operand") or not first:
             return "its bytes are not a torch checkpoint"
-        return (f"it holds Python objects, not only tensors and plain values: {first[:120]}; "
-                "vpa never unpickles code: use a checkpoint `vpa train` wrote")
+        found = re.search(r"GLOBAL (\S+)", first)
+        what = f" ({found.group(1)})" if found else ""
+        return (f"it holds Python objects{what}, not only tensors and plain values; vpa never "
+                "unpickles code: use a checkpoint `vpa train` wrote")
     if "zip archive" in text or "central directory" in text:
         return "cut short or corrupt: not a complete torch zip archive; restore or retrain it"
     first = next((ln.strip() for ln in text.splitlines() if ln.strip()), type(exc).__name__)
