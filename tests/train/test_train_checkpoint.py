@@ -100,7 +100,7 @@ def test_load_never_unpickles_code(tmp_path: Path, capsys: pytest.CaptureFixture
     assert "code ran" not in capsys.readouterr().out
     saved = tmp_path / "object.pt"
     torch.save({"format": 1, "model": Payload()}, saved)
-    with pytest.raises(ModelError, match=r"it holds Python objects \(.*Payload\), not only "
+    with pytest.raises(ModelError, match=r"it holds Python objects \(print\), not only "
                                          r"tensors and plain values; vpa never unpickles code") as info2:
         load(saved)
     for message in (str(info.value), str(info2.value)):  # one line of ours, not torch's advice
