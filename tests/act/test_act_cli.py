@@ -103,3 +103,30 @@ def test_a_bad_setting_is_one_line_before_anything_loads(
     assert err.startswith("vpa act: error: ") and err.count("\n") == 1
     assert re.search(match, err.strip()), err
     assert not out.exists()
+
+
+def test_act_refuses_a_reversed_seed_range(tmp_path: Path,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "act"
+    assert main(["act", "--domain", "block-wall", "--seed", "5:2", "--inverse",
+                 str(tmp_path / "run"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err == ("vpa act: error: --seed '5:2': the range A:B holds seeds A..B-1, so B must "
+                   "be greater than A (e.g. 5:6)\n")
+    assert not out.exists()
+
+
+def test_act_refuses_a_plan_that_starts_at_its_goal(kit: Kit, tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    ep = sorted(kit.dataset.glob("block-wall-labelled-*.mcap"))[0]
+    plan = tmp_path / "p.mcap"
+    assert main(["plan", "--model", str(kit.cigan), "--start", f"{ep}:0", "--goal", f"{ep}:0",
+                 "--out", str(plan), "--waypoints", "2", "--samples", "1",
+                 "--set", "encode.steps=1"]) == 0
+    capsys.readouterr()
+    out = tmp_path / "act"
+    assert main(["act", "--domain", "block-wall", "--plan", str(plan), "--model",
+                 f",{kit.inverse}", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "the start is already within the goal radius" in err
+    assert not out.exists()

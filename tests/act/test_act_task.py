@@ -46,3 +46,29 @@ def test_scene_entries_are_checked_after_the_reset() -> None:
     with make_task_env(Task("t", "block-wall", params, (0.6, 0.6), (-0.6, -0.6),
                             reset_seed=1)) as env:
         assert env.params()["wall_center_x_m"] == params["wall_center_x_m"]
+
+
+def test_seed_ranges_are_parsed_or_refused() -> None:
+    from vpa.act.task import parse_seeds
+
+    assert parse_seeds("3") == [3] and parse_seeds("2:5") == [2, 3, 4]
+    for text, match in [("5:2", r"'5:2': the range A:B holds seeds A..B-1, so B must be greater "
+                                r"than A \(e\.g\. 5:6\)"),
+                        ("4:4", r"B must be greater than A"),
+                        ("-1", r"seeds are >= 0"),
+                        ("0:100000000", r"100000000 tasks; at most 10000 at once"),
+                        ("a:b", r"expected S or A:B \(integers\)")]:
+        with pytest.raises(SpecError, match=match):
+            parse_seeds(text)
+
+
+def test_a_task_solved_at_the_start_is_refused() -> None:
+    from vpa.act.task import require_unsolved
+
+    t = sample_task("block-wall", 5)
+    require_unsolved(t)  # sampled tasks are never solved at step 0
+    solved = Task(task_id="same", domain="block-wall", env_params={},
+                  start_state=t.start_state, goal_state=t.start_state)
+    with pytest.raises(SpecError, match=r"task 'same': the start is already within the goal "
+                                        r"radius \(distance 0 < success threshold 0\.5\)"):
+        require_unsolved(solved)

@@ -190,3 +190,49 @@ class TaskList:
             raise SpecError(f"{where}: a task file holds a task object, a list of them or "
                             '{"tasks": [...]}')
         return cls(tuple(Task.from_dict(t) for t in items))
+
+
+MAX_SEED_TASKS = 10_000
+"""Most tasks one ``--seed A:B`` range draws (each builds a scene)."""
+
+
+def parse_seeds(text: str) -> list[int]:
+    """The seeds of ``--seed S`` (one) or ``--seed A:B`` (A, A+1, ..., B-1).
+
+    Raises:
+        SpecError: not integers, a negative seed, an empty or reversed range, or more than
+            :data:`MAX_SEED_TASKS` seeds.
+    """
+    lo_text, sep, hi_text = text.partition(":")
+    try:
+        lo = int(lo_text)
+        hi = int(hi_text) if sep else lo + 1
+    except ValueError:
+        raise SpecError(f"--seed {text!r}: expected S or A:B (integers)") from None
+    if lo < 0:
+        raise SpecError(f"--seed {text!r}: seeds are >= 0")
+    if hi <= lo:
+        raise SpecError(f"--seed {text!r}: the range A:B holds seeds A..B-1, so B must be "
+                        f"greater than A (e.g. {lo}:{lo + 1})")
+    if hi - lo > MAX_SEED_TASKS:
+        raise SpecError(f"--seed {text!r}: {hi - lo} tasks; at most {MAX_SEED_TASKS} at once")
+    return list(range(lo, hi))
+
+
+def require_unsolved(task: Task) -> None:
+    """Refuse a task whose start is already within the goal radius (nothing to plan or do).
+
+    Raises:
+        SpecError: the start solves the task.
+        SimError: bad domain, parameters or states (see :func:`make_task_env`).
+    """
+    env = make_task_env(task)
+    try:
+        distance = env.distance(task.start_state, task.goal_state)
+        threshold = env.success_threshold_m
+    finally:
+        env.close()
+    if distance < threshold:
+        raise SpecError(f"task {task.task_id!r}: the start is already within the goal radius "
+                        f"(distance {distance:.3g} < success threshold {threshold:g}); nothing "
+                        "to plan or execute: pick a goal farther away")

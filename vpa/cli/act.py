@@ -72,19 +72,9 @@ def act_config(args: argparse.Namespace, domain: str) -> ActConfig:
     return (cfg.replace(**acts) if acts else cfg).override(args.set)
 
 
-def _seeds(text: str) -> list[int]:
-    from vpa.errors import SpecError
-
-    lo, sep, hi = text.partition(":")
-    try:
-        return list(range(int(lo), int(hi))) if sep else [int(text)]
-    except ValueError as exc:
-        raise SpecError(f"--seed {text!r}: expected S or A:B (integers)") from exc
-
-
 def _tasks(args: argparse.Namespace) -> tuple[list[Any], Any]:
     """The tasks to run, and the plan to execute first (for --plan)."""
-    from vpa.act.task import Task, TaskList, sample_task
+    from vpa.act.task import Task, TaskList, parse_seeds, require_unsolved, sample_task
     from vpa.errors import PlanError, SpecError
 
     if args.plan is not None:
@@ -101,6 +91,7 @@ def _tasks(args: argparse.Namespace) -> tuple[list[Any], Any]:
         task = Task(task_id=f"plan-{pf.facts.episode_id}", domain=args.domain,
                     env_params=dict(pf.facts.env_params), start_state=tuple(s),
                     goal_state=tuple(g), reset_seed=max(int(pf.start.get("reset_seed", 0)), 0))
+        require_unsolved(task)
         return [task], pf
     if args.task is not None:
         try:
@@ -113,7 +104,7 @@ def _tasks(args: argparse.Namespace) -> tuple[list[Any], Any]:
             raise SpecError(f"{args.task}: tasks {wrong} are not {args.domain} tasks")
         return tasks, None
     params = parse_params(args.env_param, "--env-param")
-    return [sample_task(args.domain, s, params) for s in _seeds(args.seed)], None
+    return [sample_task(args.domain, s, params) for s in parse_seeds(args.seed)], None
 
 
 def run(args: argparse.Namespace) -> int:
