@@ -235,3 +235,16 @@ def test_an_eval_json_of_the_flat_layout_is_read(tmp_path: Path) -> None:
     (tmp_path / "eval.json").write_text("[1, 2]")
     with pytest.raises(SpecError, match=r"eval\.json is not an evaluation's config"):
         _check_resume(tmp_path, saved)
+
+
+def test_an_out_folder_with_foreign_files_is_refused(kits, tmp_path: Path) -> None:
+    from vpa.errors import DatasetError
+
+    kit = kits("block-wall")
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "thesis.tex").write_text("keep me")
+    with pytest.raises(DatasetError, match=r"holds files that are not an evaluation's "
+                                           r"\(thesis\.tex\)"):
+        evaluate(_config(kit, "block-wall", out, ("inverse-only",)), progress=False)
+    assert sorted(p.name for p in out.iterdir()) == ["thesis.tex"]

@@ -77,3 +77,30 @@ def test_report_of_a_missing_run(tmp_path: Path) -> None:
     with pytest.raises(DatasetError, match="no such run folder"):
         build_report(tmp_path / "nothing")
     assert main(["report", str(tmp_path / "nothing")]) == 2
+
+
+def test_report_of_a_folder_without_executions(tmp_path: Path,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    empty = tmp_path / "empty"
+    (empty / "executions").mkdir(parents=True)
+    (empty / "executions" / "a.mcap.partial").write_bytes(b"x")
+    assert main(["report", str(empty)]) == 2
+    err = capsys.readouterr().err
+    assert err == (f"vpa report: error: {empty / 'executions'}: no execution episodes (*.mcap) "
+                   "(only 1 .partial file(s) of a killed run); a report needs the --out folder "
+                   "of a `vpa eval` that ran (or its executions/)\n")
+    assert sorted(p.name for p in empty.iterdir()) == ["executions"]  # no report written
+
+
+def test_eval_out_must_be_new_empty_or_an_evaluation(tmp_path: Path) -> None:
+    from vpa.evaluate.report import check_out_folder
+
+    check_out_folder(tmp_path / "new")
+    run = _run(tmp_path)  # an evaluation's folder: resumable
+    check_out_folder(run, ("eval.json", "aborted"))
+    (run / "notes.txt").write_text("mine")
+    with pytest.raises(DatasetError, match=r"--out .*run: holds files that are not an "
+                                           r"evaluation's \(notes\.txt\); give a new or empty"):
+        check_out_folder(run, ("eval.json", "aborted"))
+    with pytest.raises(DatasetError, match=r"exists and is not a folder"):
+        check_out_folder(run / "notes.txt")

@@ -179,3 +179,32 @@ def test_an_episode_that_does_not_decode(tmp_dataset: Path, make_episode,
     assert [ep.episode_id for ep in result.episodes] == ["fine"]
     assert any(w.startswith(f"skipped {bad}: cannot decode") for w in seen)
     assert {e.split("/")[3] for e in read_rrd(rrd_out).entities} == {"fine"}
+
+
+def test_replay_points_into_an_evaluation_folder(tmp_path: Path, make_episode,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    from vpa.cli import main
+
+    run = tmp_path / "run"
+    (run / "executions").mkdir(parents=True)
+    make_episode(run / "executions", steps=2)
+    assert main(["replay", str(run), "--save", str(tmp_path / "x.rrd")]) == 2
+    err = capsys.readouterr().err
+    assert err == (f"vpa replay: error: nothing to replay: {run}: an evaluation run folder; its "
+                   f"episodes are in {run / 'executions'}: replay that (`vpa replay "
+                   f"{run / 'executions'}`)\n")
+    assert not (tmp_path / "x.rrd").exists()
+
+
+def test_replay_save_onto_a_folder_is_refused(tmp_path: Path, make_episode,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    from vpa.cli import main
+
+    ep = make_episode(tmp_path, steps=2)
+    target = tmp_path / "out.rrd"
+    target.mkdir()
+    assert main(["replay", str(ep), "--save", str(target)]) == 2
+    err = capsys.readouterr().err
+    assert err == (f"vpa replay: error: --save {target}: is a folder; give a file name, e.g. "
+                   f"{target / 'replay.rrd'}\n")
+    assert list(target.iterdir()) == []

@@ -51,7 +51,9 @@ def _progress(sources: Sequence[Any]) -> Any:
 def run(args: argparse.Namespace) -> int:
     """Run ``vpa replay``."""
     from vpa.replay import ReplayConfig, replay  # imports rerun: only when replaying
+    from vpa.replay.sources import check_save_path
 
+    check_save_path(args.save)
     ids = tuple(i.strip() for i in args.episodes.split(",") if i.strip())
     from vpa.log.remote import dataset_folder, is_uri
 

@@ -33,6 +33,7 @@ from vpa.evaluate.methods import (
     title,
 )
 from vpa.evaluate.metrics import Summary, rows_of, summarize
+from vpa.log.dataset import list_episodes, list_partials
 
 REPORT_FORMAT = "vpa-report-1"
 EXECUTIONS_DIR = "executions"
@@ -315,14 +316,47 @@ def executions_folder(run: str | Path) -> Path:
     """The executions folder of a run folder (or the folder itself when it holds episodes).
 
     Raises:
-        DatasetError: neither exists.
+        DatasetError: neither exists, or the folder holds no execution episode.
     """
     p = Path(run)
     if (p / EXECUTIONS_DIR).is_dir():
-        return p / EXECUTIONS_DIR
-    if p.is_dir():
-        return p
-    raise DatasetError(f"{p}: no such run folder; give the --out folder of `vpa eval`")
+        folder = p / EXECUTIONS_DIR
+    elif p.is_dir():
+        folder = p
+    else:
+        raise DatasetError(f"{p}: no such run folder; give the --out folder of `vpa eval`")
+    if not list_episodes(folder):
+        partials = len(list_partials(folder))
+        also = f" (only {partials} .partial file(s) of a killed run)" if partials else ""
+        raise DatasetError(f"{folder}: no execution episodes (*.mcap){also}; a report needs "
+                           "the --out folder of a `vpa eval` that ran (or its executions/)")
+    return folder
+
+
+def check_out_folder(out: str | Path, ours: tuple[str, ...] = ()) -> None:
+    """Refuse an evaluation ``--out`` that is a file or a folder holding foreign files.
+
+    Args:
+        out: the run folder (new, empty, or an evaluation's to resume).
+        ours: names besides ``executions/`` and the report files that a run folder holds.
+
+    Raises:
+        DatasetError: ``out`` is not a folder, or holds anything else.
+    """
+    p = Path(out)
+    if not p.exists() and not p.is_symlink():
+        return
+    if not p.is_dir():
+        raise DatasetError(f"--out {p}: exists and is not a folder; give a new or empty folder "
+                           "(or an earlier evaluation's, to resume it)")
+    allowed = {EXECUTIONS_DIR, REPORT_JSON, REPORT_MD, REPORT_PNG, *ours}
+    foreign = sorted(q.name for q in p.iterdir()
+                     if q.name not in allowed and not q.name.startswith("."))
+    if foreign:
+        shown = ", ".join(foreign[:5]) + (f" (+{len(foreign) - 5} more)" if len(foreign) > 5
+                                          else "")
+        raise DatasetError(f"--out {p}: holds files that are not an evaluation's ({shown}); "
+                           "give a new or empty folder, nothing there is touched")
 
 
 def build_report(run: str | Path, *, executions: Executions | None = None,

@@ -40,6 +40,7 @@ from vpa.act.task import Task
 from vpa.baselines.batch_rl import method_slug
 from vpa.config import describe_difference, torch_device
 from vpa.errors import SpecError, VpaError
+from vpa.evaluate import report as report_mod
 from vpa.evaluate.config import DEFAULT_METHODS as DEFAULT_METHODS  # re-exported
 from vpa.evaluate.config import EvalConfig as EvalConfig  # re-exported
 from vpa.evaluate.executions import read_outcome
@@ -300,6 +301,7 @@ def evaluate(cfg: EvalConfig, *, progress: bool | None = None,
     out = Path(cfg.out)
     suite = load_suite(cfg.suite).head(cfg.tasks)
     methods = cfg.parsed_methods
+    report_mod.check_out_folder(out, (EVAL_JSON, ABORTED_DIR))  # a file, or foreign files
     _check_resume(out, cfg)
     for m in methods:  # a bad act setting is an error before anything is written
         if not m.is_batch_rl:

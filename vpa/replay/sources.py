@@ -107,7 +107,7 @@ def find_sources(paths: Sequence[str | Path],
             warnings.append(f"{p}: skipped {len(left)} unfinished recording(s) "
                             f"{_preview(left)}; replay one by naming it, or run `vpa recover`")
         if not episodes and not partials:
-            empties.append(f"{p}: empty dataset folder (no *{EPISODE_SUFFIX} episodes)")
+            empties.append(_empty_folder(p))
         elif not episodes:
             empties.append(f"{p}: no finished episodes, only {len(partials)} .partial file(s)")
 
@@ -124,3 +124,28 @@ def find_sources(paths: Sequence[str | Path],
                                                             ["no episodes found"]))
     warnings += empties
     return sources, warnings
+
+
+def _empty_folder(p: Path) -> str:
+    """Why a folder holds nothing to replay, pointing into an evaluation run folder."""
+    from vpa.evaluate.report import EXECUTIONS_DIR  # only here: evaluate imports a lot
+
+    if list_episodes(p / EXECUTIONS_DIR) if (p / EXECUTIONS_DIR).is_dir() else False:
+        return (f"{p}: an evaluation run folder; its episodes are in {p / EXECUTIONS_DIR}: "
+                f"replay that (`vpa replay {p / EXECUTIONS_DIR}`)")
+    return f"{p}: empty dataset folder (no *{EPISODE_SUFFIX} episodes)"
+
+
+def check_save_path(save: str | Path | None) -> None:
+    """Refuse a ``--save`` path that names a folder or anything but a regular file.
+
+    Raises:
+        ReplayError: ``save`` exists and is not a regular file.
+    """
+    if save is None:
+        return
+    p = Path(save)
+    if p.is_dir():
+        raise ReplayError(f"--save {p}: is a folder; give a file name, e.g. {p / 'replay.rrd'}")
+    if p.exists() and not p.is_file():
+        raise ReplayError(f"--save {p}: exists and is not a regular file; give another name")
