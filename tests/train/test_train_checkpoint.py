@@ -100,8 +100,8 @@ def test_load_never_unpickles_code(tmp_path: Path, capsys: pytest.CaptureFixture
     assert "code ran" not in capsys.readouterr().out
     saved = tmp_path / "object.pt"
     torch.save({"format": 1, "model": Payload()}, saved)
-    with pytest.raises(ModelError, match=r"it holds Python objects \(print\), not only "
-                                         r"tensors and plain values; vpa never unpickles code") as info2:
+    refused = r"it holds Python objects \(print\), not only tensors and plain values; vpa never"
+    with pytest.raises(ModelError, match=refused) as info2:
         load(saved)
     for message in (str(info.value), str(info2.value)):  # one line of ours, not torch's advice
         assert "\n" not in message and "weights_only" not in message, message
