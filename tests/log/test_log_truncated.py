@@ -20,7 +20,7 @@ from mcap.stream_reader import breakup_chunk
 from mcap.writer import Writer
 
 from vpa.cli import main
-from vpa.constants import META_EPISODE
+from vpa.constants import META_EPISODE, TOPIC_IMAGE
 from vpa.errors import LogReadError
 from vpa.log import EpisodeReader
 from vpa.log.recover import recover
@@ -97,7 +97,8 @@ def test_cut_short_episode_everywhere(tmp_path: Path, make_episode,
         shutil.copyfile(bad, partial)
         bad.unlink()
         expected, header_ok = _survivors(data, cut)
-        if not header_ok:
+        if not header_ok or not any(topic == TOPIC_IMAGE for topic, *_ in expected):
+            # died before its header, or before its first frame: no step to recover
             with pytest.raises(LogReadError, match="nothing is recoverable"):
                 recover(partial)
             assert partial.exists() and not bad.exists()

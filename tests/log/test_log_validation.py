@@ -120,3 +120,16 @@ def test_info_names_the_problem(good: Path, tmp_path: Path,
     assert main(["info", str(bad), "--json"]) == 1
     out = json.loads(capsys.readouterr().out)
     assert "vpa.status steps = 9" in out["episode_error"]
+
+
+def test_summary_crc_is_checked(good: Path, tmp_path: Path) -> None:
+    from vpa.log.scan import scan
+
+    bad = _bad(good, tmp_path / "summary", {})
+    data = bytearray(bad.read_bytes())
+    summary_start = int.from_bytes(data[-8 - 20 : -8 - 12], "little")
+    data[summary_start + 12] ^= 0x01  # inside the summary's first record
+    bad.write_bytes(bytes(data))
+    with pytest.raises(LogReadError, match=r"the summary section fails its CRC"):
+        EpisodeReader(bad)
+    assert scan(good).complete  # the good file's summary CRC holds

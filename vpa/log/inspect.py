@@ -29,7 +29,7 @@ from vpa.constants import (
 from vpa.errors import DatasetError, LogReadError
 from vpa.log.checks import episode_problems
 from vpa.log.metadata import EpisodeFacts
-from vpa.log.scan import MAGIC, AttachmentCrcError, Scan, scan
+from vpa.log.scan import MAGIC, CrcError, Scan, scan
 
 LFS_POINTER = b"version https://git-lfs.github.com/spec/"
 STATUS_PARTIAL = "partial"  # shown for a .partial file: an unfinished recording, not data
@@ -235,7 +235,7 @@ def inspect_file(path: str | Path) -> FileInfo:
     _check_bytes(p, data)
     s = scan(p, allow_truncated=True)
     is_partial = p.name.endswith(PARTIAL_SUFFIX)
-    if s.error.startswith(AttachmentCrcError.__name__):
+    if s.error.startswith(CrcError.__name__):
         raise LogReadError(f"{p}: {s.error.split(': ', 1)[1]}; the file is corrupt: restore "
                            "it from a copy")
     if not s.complete and not is_partial:

@@ -30,20 +30,30 @@ _OP_ATTACHMENT = 0x09
 _OP_FOOTER = 0x02
 
 
-class AttachmentCrcError(Exception):
-    """An attachment whose CRC does not match its bytes (mcap's reader does not check)."""
+class CrcError(Exception):
+    """An attachment or summary whose CRC does not match its bytes (mcap's stream reader
+    does not check these)."""
 
 
-def _check_attachment_crcs(data: bytes) -> None:
-    """Walk the top-level records (attachments live outside chunks) and check each
-    attachment's CRC, which covers its body up to the CRC field; 0 means none was computed.
-    Stops quietly where the file is cut: the record scan names that."""
+def _check_crcs(data: bytes) -> None:
+    """Check what mcap's stream reader does not: each attachment's CRC (over its body up to
+    the CRC field) and the summary section's CRC in the footer; 0 means none was computed.
+    Attachments live outside chunks, so a walk over the top-level records finds them; it
+    stops quietly where the file is cut (the record scan names that)."""
     pos = len(MAGIC)
     while pos + 9 <= len(data):
         op = data[pos]
         (length,) = struct.unpack_from("<Q", data, pos + 1)
         end = pos + 9 + length
-        if op == _OP_FOOTER or end > len(data):
+        if end > len(data):
+            return
+        if op == _OP_FOOTER and length >= 20:
+            summary_start, _, crc = struct.unpack_from("<QQI", data, pos + 9)
+            if crc != 0 and summary_start:
+                actual = zlib.crc32(memoryview(data)[summary_start : pos + 9 + 16])
+                if actual != crc:
+                    raise CrcError(f"the summary section fails its CRC ({actual:#010x}, "
+                                   f"recorded {crc:#010x}); its bytes were altered")
             return
         if op == _OP_ATTACHMENT and length >= 4:
             body = memoryview(data)[pos + 9 : end]
@@ -52,8 +62,8 @@ def _check_attachment_crcs(data: bytes) -> None:
             if crc != 0 and actual != crc:
                 (name_len,) = struct.unpack_from("<I", body, 16)
                 name = bytes(body[20 : 20 + name_len]).decode("utf-8", "replace")
-                raise AttachmentCrcError(f"attachment {name!r} fails its CRC ({actual:#010x}, "
-                                     f"recorded {crc:#010x}); its bytes were altered")
+                raise CrcError(f"attachment {name!r} fails its CRC ({actual:#010x}, "
+                               f"recorded {crc:#010x}); its bytes were altered")
         pos = end
 
 
@@ -122,7 +132,7 @@ def scan(path: str | Path, *, allow_truncated: bool = False) -> Scan:
         raise LogReadError(f"{p}: not an MCAP file ({what}); expected the MCAP magic")
     reader = StreamReader(io.BytesIO(data), validate_crcs=True)
     try:
-        _check_attachment_crcs(data)
+        _check_crcs(data)
         for rec in reader.records:
             if isinstance(rec, Message):
                 out.messages.append(rec)
@@ -143,9 +153,9 @@ def scan(path: str | Path, *, allow_truncated: bool = False) -> Scan:
         out.complete = True
     except (McapError, ValueError, struct.error, EOFError, MemoryError, IndexError,
             KeyError, UnicodeDecodeError, OverflowError, RuntimeError, _ZstdError,
-            AttachmentCrcError) as exc:
+            CrcError) as exc:
         out.error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
-        if isinstance(exc, AttachmentCrcError) and not allow_truncated:
+        if isinstance(exc, CrcError) and not allow_truncated:
             raise LogReadError(f"{p}: {exc}; the file is corrupt: restore it from a copy"
                                ) from None
         if not allow_truncated:
