@@ -93,3 +93,17 @@ def test_index_that_is_a_file(tmp_dataset: Path, make_episode,
     assert err == (f"vpa build: error: {tmp_dataset / 'index'} exists and is not a folder; "
                    "the index lives there: move that file aside and build again")
     assert (tmp_dataset / "index").read_text() == "mine"
+
+
+def test_an_index_built_before_validation_is_not_reused(tmp_dataset: Path, make_episode) -> None:
+    for seed in range(2):
+        make_episode(tmp_dataset, steps=3, seed=seed)
+    assert build_index(tmp_dataset).read == 2
+    assert build_index(tmp_dataset).reused == 2  # incremental: nothing read again
+    prov_path = tmp_dataset / "index" / PROVENANCE_FILE
+    prov = json.loads(prov_path.read_text())
+    del prov["refused"]  # as an index written before episodes were validated
+    prov_path.write_text(json.dumps(prov))
+    report = build_index(tmp_dataset)
+    assert (report.read, report.reused) == (2, 0)  # every file validated again
+    assert "refused" in json.loads(prov_path.read_text())

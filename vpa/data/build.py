@@ -221,7 +221,8 @@ def _previous(d: Path) -> tuple[dict[str, dict[str, Any]], np.ndarray | None,
     prov = d / PROVENANCE_FILE
     try:
         info = json.loads(prov.read_text())
-        if info.get("format") != INDEX_FORMAT:
+        # no "refused" list: built before episodes were validated, so read every file again
+        if info.get("format") != INDEX_FORMAT or "refused" not in info:
             return {}, None, None, None
         for name, rec in info["files"].items():
             if (d / name).stat().st_size != rec["size"]:

@@ -17,7 +17,8 @@ from vpa.errors import DatasetError
 def _folder(folder: str | Path) -> Path:
     p = Path(folder)
     if not p.is_dir():
-        raise DatasetError(f"{p}: not a dataset folder (no such directory)")
+        what = "not a folder" if p.exists() else "no such directory"
+        raise DatasetError(f"{p}: not a dataset folder ({what})")
     return p
 
 
