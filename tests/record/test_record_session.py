@@ -142,6 +142,9 @@ def test_rerun_adds_episodes_and_never_overwrites(tmp_path: Path,
     before = _digest(tmp_path)
     again = record(spec, tmp_path, progress=False)  # nothing missing: nothing recorded
     assert (again.episodes, again.present, again.episode_ids) == (0, 3, ())
+    assert again.lines() == [
+        f"nothing to record: the 3 labelled episodes of block-wall (tiny, seed 0) are in "
+        f"{tmp_path}; raise --episodes, or --add, to record more"]
     second = record(spec.with_overrides(episodes=2), tmp_path, progress=False, add=True)
     assert [parse_episode_id(e)[3] for e in first.episode_ids] == [0, 1, 2]  # type: ignore[index]
     assert [parse_episode_id(e)[3] for e in second.episode_ids] == [3, 4]  # type: ignore[index]

@@ -16,11 +16,12 @@ RECORDERS = Path(__file__).resolve().parents[2] / "recorders"
 
 def record_into(folder: Path, spec_name: str, *, episodes: int, steps: int,
                 **env_params: Any) -> None:
-    """Record ``episodes`` episodes of ``steps`` transitions with ``recorders/<spec_name>``."""
+    """Record ``episodes`` more episodes of ``steps`` transitions with
+    ``recorders/<spec_name>`` (after those the folder holds)."""
     spec = load_spec(RECORDERS / f"{spec_name}.toml").with_overrides(episodes=episodes)
     spec = dataclasses.replace(spec, steps_per_episode=steps,
                                env_params={**spec.env_params, **env_params})
-    record(spec, folder, workers=1, progress=False)
+    record(spec, folder, workers=1, progress=False, add=True)
 
 
 def debug_config(model: str, dataset: Path, out: Path, **overrides: Any) -> TrainConfig:

@@ -112,7 +112,14 @@ class RecordSummary:
         mib = self.size_bytes / 2**20
         head = "interrupted: " if self.interrupted else ""
         had = f" ({self.present} were there already)" if self.present else ""
-        out = [f"{head}{self.episodes}/{self.requested - self.present} {self.stream} episodes "
+        wanted = self.requested - self.present - len(self.skipped_partials)
+        if wanted == 0 and not self.episodes:
+            return [f"nothing to record: the {self.present} {self.stream} episodes of "
+                    f"{self.domain} ({self.spec}, seed {self.seed}) are in {self.folder}"
+                    + (f", {len(self.skipped_partials)} more held by a .partial "
+                       f"(`vpa recover {self.folder}`)" if self.skipped_partials else "")
+                    + "; raise --episodes, or --add, to record more"]
+        out = [f"{head}{self.episodes}/{wanted} {self.stream} episodes "
                f"of {self.domain} ({self.spec}, seed {self.seed}) in {self.folder}{had}",
                f"{self.transitions} transitions, {self.frames} frames, {mib:.2f} MiB, "
                f"{self.seconds:.1f} s, {self.transitions_per_s:.0f} transitions/s "
