@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 from support.corrupt_kit import flip_attachment_byte, rewrite
 
@@ -133,3 +134,30 @@ def test_summary_crc_is_checked(good: Path, tmp_path: Path) -> None:
     with pytest.raises(LogReadError, match=r"the summary section fails its CRC"):
         EpisodeReader(bad)
     assert scan(good).complete  # the good file's summary CRC holds
+
+
+def test_non_finite_actions_are_refused(tmp_path: Path) -> None:
+    import struct
+
+    from mcap.writer import Writer
+
+    from vpa.constants import META_EPISODE, META_STATUS, TOPIC_ACTION
+    from vpa.log.schema import ACTION_TYPE, encode_vector_msg, schema_text
+    from vpa.log.writer import status_record
+
+    path = tmp_path / "nan.mcap"
+    facts = EpisodeFacts(episode_id="nan", stream="labelled", domain="d", source="s",
+                         action_names=("dx",), image_shape=(4, 4, 3))
+    with path.open("wb") as f:
+        w = Writer(f)
+        w.start(profile="ros2", library="test")
+        w.add_metadata(META_EPISODE, facts.to_record())
+        sid = w.register_schema(ACTION_TYPE, "ros2msg", schema_text(ACTION_TYPE))
+        cid = w.register_channel(TOPIC_ACTION, "cdr", sid)
+        data = bytearray(encode_vector_msg(0, np.array([1.0])))
+        data[-8:] = struct.pack("<d", float("nan"))
+        w.add_message(cid, 1, bytes(data), 1, 0)
+        w.add_metadata(META_STATUS, status_record("complete", 1, 1))
+        w.finish()
+    with pytest.raises(LogReadError, match=r"/action step 0 holds non-finite values \[nan\]"):
+        EpisodeReader(path).actions()

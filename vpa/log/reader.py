@@ -191,6 +191,10 @@ class EpisodeReader:
                                    f"{len(rows[-1])} values, {names} names {width} "
                                    f"({list(getattr(self.facts, names))}); the episode is "
                                    "malformed")
+            if not np.all(np.isfinite(rows[-1])):
+                raise LogReadError(f"{self.path}: {topic} step {msg.step} holds non-finite "
+                                   f"values {rows[-1].tolist()}; the episode is malformed "
+                                   "(the writer never records NaN or inf)")
         if not rows:
             return steps, np.zeros((0, width), dtype=np.float64)
         return steps, np.stack(rows)
