@@ -260,3 +260,12 @@ def test_sigkill_during_recover_never_blocks_the_next(tmp_dataset: Path, make_ep
     assert sorted(os.listdir(tmp_dataset)) == ["k.mcap"]
     ep = EpisodeReader(tmp_dataset / "k.mcap")
     assert (ep.status, ep.steps) == (STATUS_RECOVERED, 400)
+
+
+def test_a_renamed_partial_is_refused(tmp_dataset: Path, make_episode) -> None:
+    partial = make_episode(tmp_dataset, episode_id="orig", finish=False)
+    moved = partial.rename(tmp_dataset / "other.mcap.partial")
+    with pytest.raises(LogReadError, match=r"episode_id 'orig' differs from the file name; "
+                                           r"rename it orig\.mcap\.partial"):
+        recover(moved)
+    assert sorted(os.listdir(tmp_dataset)) == ["other.mcap.partial"]

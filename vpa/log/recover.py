@@ -216,7 +216,12 @@ def _scan_partial(p: Path) -> Scan:
         extra = (f" (and it has {len(s.messages)} messages without one: not a vpa recording?)"
                  if s.messages else "")
         raise LogReadError(f"{p}: no {META_EPISODE} record; {died}{extra}")
-    EpisodeFacts.from_record(s.metadata_named(META_EPISODE)[0], where=str(p))  # validates
+    facts = EpisodeFacts.from_record(s.metadata_named(META_EPISODE)[0], where=str(p))
+    stem = p.name[: -len(PARTIAL_SUFFIX)]
+    if facts.episode_id != stem:  # the episode would be refused by every reader
+        raise LogReadError(f"{p}: episode_id {facts.episode_id!r} differs from the file name; "
+                           f"rename it {facts.episode_id}{PARTIAL_SUFFIX} and recover that "
+                           "(nothing was changed)")
     return s
 
 
