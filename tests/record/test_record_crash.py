@@ -88,10 +88,13 @@ def test_sigkill_at_random_moments(tmp_path: Path, write_spec: Callable[..., Pat
     for trial in range(TRIALS):
         domain = "rope-static" if trial % 4 == 3 else "block-wall"
         out = outs[domain]
+        before = set(os.listdir(out)) if out.is_dir() else set()
         proc = _popen(specs[domain], out, "--workers", "2" if trial % 6 == 5 else "1")
-        # Kill at a random moment after recording began (start-up time varies with load).
+        # Kill at a random moment after recording began: once this run's first file is
+        # there (start-up time varies with load, and the folder exists after the first run).
         deadline = time.monotonic() + 30
-        while not out.is_dir() and time.monotonic() < deadline and proc.poll() is None:
+        while time.monotonic() < deadline and proc.poll() is None and not (
+                out.is_dir() and set(os.listdir(out)) - before):
             time.sleep(0.01)
         time.sleep(rng.uniform(0.0, 0.6))
         os.kill(proc.pid, signal.SIGKILL)
