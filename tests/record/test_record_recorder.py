@@ -75,6 +75,8 @@ def test_cli_record_prints_a_json_summary(tmp_path: Path,
 
 @pytest.mark.parametrize(("args", "message"), [
     (["--workers", "0"], r"vpa record: error: --workers 0: must be >= 1"),
+    (["--workers", "100000"], r"vpa record: error: --workers 100000: at most \d+ \(4 per CPU "
+                              r"core\) on this machine"),
     (["--episodes", "0"], r"vpa record: error: .*: --episodes 0: must be in \[1, 1000000\]"),
     (["--episodes", str(10**20)],
      r"vpa record: error: .*: --episodes 100000000000000000000: must be in \[1, 1000000\]"),

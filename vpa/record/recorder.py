@@ -319,6 +319,10 @@ def record(spec: RecorderSpec, folder: str | Path, *, workers: int = 1,
             return record_on(local, spec, folder, progress=progress, on_episode=on_episode)
     if workers < 1:
         raise errors.SpecError(f"--workers {workers}: must be >= 1")
+    most = 4 * (os.cpu_count() or 1)  # one pybullet process each: more only thrashes
+    if workers > most:
+        raise errors.SpecError(f"--workers {workers}: at most {most} (4 per CPU core) on this "
+                               "machine")
     out = Path(folder)
     t0 = time.perf_counter()
     env = check_env(spec)  # fail early, in this process, on bad parameters: before any folder
