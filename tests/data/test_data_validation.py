@@ -107,3 +107,23 @@ def test_an_index_built_before_validation_is_not_reused(tmp_dataset: Path, make_
     report = build_index(tmp_dataset)
     assert (report.read, report.reused) == (2, 0)  # every file validated again
     assert "refused" in json.loads(prov_path.read_text())
+
+
+def test_the_fast_read_checks_what_the_full_read_checks(tmp_dataset: Path,
+                                                        make_episode) -> None:
+    from vpa.data.frames import _read_fast
+    from vpa.log.chunks import FastReadUnsupported
+
+    good = make_episode(tmp_dataset.parent, steps=3)
+    assert len(_read_fast(good).steps) == 3  # our writer's files take the fast path
+    for name, kwargs in [("status", {"status": {"steps": "9"}}),
+                         ("id", {"episode": {"episode_id": "other"}}),
+                         ("spec", {"episode": {"spec_sha256": "0" * 64}}),
+                         ("none", {"status": None})]:
+        folder = tmp_dataset / name
+        folder.mkdir()
+        bad = rewrite(good, folder / good.name, **kwargs)
+        assert len(_read_fast(rewrite(good, folder / "ok.mcap", episode={
+            "episode_id": "ok"})).steps) == 3  # the kit's copies take the fast path too
+        with pytest.raises(FastReadUnsupported, match="inconsistent episode"):
+            _read_fast(bad)

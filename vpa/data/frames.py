@@ -32,6 +32,7 @@ from vpa.constants import (
     TOPIC_STATE,
 )
 from vpa.errors import DatasetError, LogReadError
+from vpa.log.checks import record_problems
 from vpa.log.chunks import FastReadUnsupported, read_chunks
 from vpa.log.metadata import EpisodeFacts
 from vpa.log.reader import EpisodeReader, RawMessage
@@ -174,6 +175,10 @@ def _read_fast(p: Path) -> EpisodeArrays:
     except LogReadError as exc:
         raise FastReadUnsupported(str(exc)) from exc
     status_records = found.metadata.get(META_STATUS)
+    top = max((m[0] for msgs in found.messages.values() for m in msgs), default=-1)
+    if record_problems(p, facts, top_step=top, messages=sum(map(len, found.messages.values())),
+                       status_records=status_records or [], attachments=found.attachments):
+        raise FastReadUnsupported("inconsistent episode")  # the full read names the problems
     status = status_records[-1].get("status", STATUS_INCOMPLETE) if status_records else (
         STATUS_INCOMPLETE)
     images = sorted(found.payloads(TOPIC_IMAGE), key=lambda m: m[0])
@@ -275,4 +280,6 @@ def _vectors_fast(msgs: list[tuple[int, int, memoryview]], width: int
         raise FastReadUnsupported("vector messages not little-endian CDR of their width")
     steps[:] = head[:, 1]
     values = blob[:, 12:].copy().view("<f8").astype(np.float64)
+    if not np.all(np.isfinite(values)):
+        raise FastReadUnsupported("non-finite vector values")
     return steps, values

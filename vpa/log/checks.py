@@ -10,6 +10,7 @@ file is checked against them: its name, its status record, its steps and its spe
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Sequence
 from pathlib import Path
 
 from vpa.constants import (
@@ -46,16 +47,27 @@ def episode_problems(path: Path, s: Scan, facts: EpisodeFacts, *,
     Returns:
         One phrase per problem.
     """
+    return record_problems(
+        path, facts, top_step=max((m.sequence for m in s.messages), default=-1),
+        messages=len(s.messages), status_records=s.metadata_named(META_STATUS),
+        attachments=[(a.name, bytes(a.data)) for a in s.attachments], finished=finished)
+
+
+def record_problems(path: Path, facts: EpisodeFacts, *, top_step: int, messages: int,
+                    status_records: Sequence[dict[str, str]],
+                    attachments: Sequence[tuple[str, bytes]],
+                    finished: bool = True) -> list[str]:
+    """:func:`episode_problems` from what any reader collected: the highest step, the
+    message count, the ``vpa.status`` records and the (name, bytes) of the attachments."""
     problems = []
     stem = file_stem(path)
     if stem is not None and stem != facts.episode_id:
         problems.append(f"episode_id {facts.episode_id!r} differs from the file name "
                         f"{path.name!r} (a renamed copy? name it {facts.episode_id}"
                         f"{EPISODE_SUFFIX} or remove it)")
-    top = max((m.sequence for m in s.messages), default=-1)
+    top = top_step
     if top > MAX_STEP:
         problems.append(f"step {top} is beyond the largest step an index stores ({MAX_STEP})")
-    status_records = s.metadata_named(META_STATUS)
     if finished:
         if not status_records:
             problems.append(f"no {META_STATUS} record: the recording never finished; if it "
@@ -69,12 +81,12 @@ def episode_problems(path: Path, s: Scan, facts: EpisodeFacts, *,
                 if status.steps != top + 1:
                     problems.append(f"{META_STATUS} steps = {status.steps}, the file holds "
                                     f"{top + 1} (highest step + 1)")
-                if status.messages >= 0 and status.messages != len(s.messages):
+                if status.messages >= 0 and status.messages != messages:
                     problems.append(f"{META_STATUS} messages = {status.messages}, the file "
-                                    f"holds {len(s.messages)}")
-    for a in s.attachments:
-        if a.name == ATTACHMENT_SPEC and facts.spec_sha256:
-            digest = hashlib.sha256(bytes(a.data)).hexdigest()
+                                    f"holds {messages}")
+    for name, data in attachments:
+        if name == ATTACHMENT_SPEC and facts.spec_sha256:
+            digest = hashlib.sha256(data).hexdigest()
             if digest != facts.spec_sha256:
                 problems.append(f"attachment {ATTACHMENT_SPEC} has sha256 {digest[:12]}..., "
                                 f"spec_sha256 says {facts.spec_sha256[:12]}...; one of them "

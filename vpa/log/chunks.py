@@ -22,9 +22,11 @@ import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from vpa.log.scan import CrcError, check_crcs
+
 MAGIC = b"\x89MCAP0\r\n"
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 1, 2, 3, 4, 5, 6
-OP_METADATA, OP_DATA_END = 0x0C, 0x0F
+OP_ATTACHMENT, OP_METADATA, OP_DATA_END = 0x09, 0x0C, 0x0F
 
 _RECORD = struct.Struct("<BQ")
 _MESSAGE = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
@@ -46,11 +48,13 @@ class ChunkMessages:
         topics: channel id → topic.
         messages: channel id → [(sequence, log time, payload)] in file order.
         metadata: metadata name → its records, in file order.
+        attachments: (name, data) of every attachment, in file order (CRCs checked).
     """
 
     topics: dict[int, str] = field(default_factory=dict)
     messages: dict[int, list[tuple[int, int, memoryview]]] = field(default_factory=dict)
     metadata: dict[str, list[dict[str, str]]] = field(default_factory=dict)
+    attachments: list[tuple[str, bytes]] = field(default_factory=list)
 
     def payloads(self, topic: str) -> list[tuple[int, int, memoryview]]:
         """(sequence, log time, payload) of every message on ``topic``, in file order."""
@@ -108,8 +112,9 @@ def read_chunks(path: str | Path) -> ChunkMessages:
     buf = memoryview(data)
     out = ChunkMessages()
     try:
+        check_crcs(data)  # attachments and the summary: outside what _records reads
         _records(buf, len(MAGIC), len(buf) - len(MAGIC), out, top=True)
-    except (struct.error, UnicodeDecodeError, RuntimeError, ValueError) as exc:
+    except (struct.error, UnicodeDecodeError, RuntimeError, ValueError, CrcError) as exc:
         raise FastReadUnsupported(f"{type(exc).__name__}: {exc}") from exc
     return out
 
@@ -144,6 +149,12 @@ def _records(buf: memoryview, pos: int, stop: int, out: ChunkMessages, *, top: b
             (cid,) = _U16.unpack_from(buf, body)
             topic, _ = _string(buf, body + 4)
             out.topics.setdefault(cid, topic)
+        elif op == OP_ATTACHMENT and top:
+            p = body + 16  # after log time and create time
+            name, p = _string(buf, p)
+            _, p = _string(buf, p)  # media type
+            (n,) = _U64.unpack_from(buf, p)
+            out.attachments.append((name, bytes(buf[p + 8 : p + 8 + n])))
         elif op == OP_METADATA and top:
             name, p = _string(buf, body)
             record, _ = _string_map(buf, p)

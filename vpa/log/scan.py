@@ -35,9 +35,10 @@ class CrcError(Exception):
     does not check these)."""
 
 
-def _check_crcs(data: bytes) -> None:
-    """Check what mcap's stream reader does not: each attachment's CRC (over its body up to
-    the CRC field) and the summary section's CRC in the footer; 0 means none was computed.
+def check_crcs(data: bytes) -> None:
+    """Check what mcap's stream reader does not, raising :class:`CrcError`: each attachment's
+    CRC (over its body up to the CRC field) and the summary section's CRC in the footer; 0
+    means none was computed.
     Attachments live outside chunks, so a walk over the top-level records finds them; it
     stops quietly where the file is cut (the record scan names that)."""
     pos = len(MAGIC)
@@ -132,7 +133,7 @@ def scan(path: str | Path, *, allow_truncated: bool = False) -> Scan:
         raise LogReadError(f"{p}: not an MCAP file ({what}); expected the MCAP magic")
     reader = StreamReader(io.BytesIO(data), validate_crcs=True)
     try:
-        _check_crcs(data)
+        check_crcs(data)
         for rec in reader.records:
             if isinstance(rec, Message):
                 out.messages.append(rec)
