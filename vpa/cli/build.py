@@ -39,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
     with tqdm(total=total, unit="episode", disable=None, file=sys.stderr, leave=False) as bar:
         report = build_index(folder, config=cfg, full=args.full, progress=bar.update)
     for name, why in report.refused:
-        print(f"vpa build: refused {Path(report.folder) / name}: {why}", file=sys.stderr)
+        print(f"vpa build: refused {report.folder.rstrip('/')}/{name}: {why}", file=sys.stderr)
     if args.json:
         print(json.dumps(report.to_dict(), indent=2))
     else:
