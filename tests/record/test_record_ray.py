@@ -30,9 +30,11 @@ def test_ray_records_what_the_local_pool_records(
     assert (on_ray.episodes, on_ray.transitions, on_ray.frames) == (5, 20, 25)
     assert on_ray.cluster.startswith("local Ray instance 127.0.0.1:")
     assert "on local Ray instance" in on_ray.lines()[1]
-    # a rerun adds episodes after the ones there, as locally
+    # as locally: a rerun records nothing that is there; --add records after the last
+    again = record(spec, tmp_path / "ray", progress=False, backend=ray_backend)
+    assert again.episode_ids == () and again.present == 5
     more = record(spec.with_overrides(episodes=2), tmp_path / "ray", progress=False,
-                  backend=ray_backend)
+                  backend=ray_backend, add=True)
     assert more.episode_ids == ("block-wall-labelled-s3-e00005", "block-wall-labelled-s3-e00006")
     assert list_partials(tmp_path / "ray") == []
 

@@ -29,7 +29,7 @@ from vpa.parallel import Backend, progress_bar
 from vpa.record.episode import (
     EpisodeResult,
     episode_id,
-    next_index,
+    indices_present,
     parse_episode_id,
     record_episode,
 )
@@ -108,8 +108,10 @@ def set_aside_partial(folder: Path, eid: str) -> Path | None:
 
 def record_on(backend: Backend, spec: RecorderSpec, folder: str | Path, *,
               progress: bool | None = None,
-              on_episode: Callable[[EpisodeResult], None] | None = None) -> RecordSummary:
-    """Record ``spec.episodes`` new episodes into ``folder``, one backend task per episode.
+              on_episode: Callable[[EpisodeResult], None] | None = None,
+              add: bool = False) -> RecordSummary:
+    """Record the missing episodes ``0 .. spec.episodes-1`` (or, with ``add``,
+    ``spec.episodes`` more after the highest index) into ``folder``, one backend task each.
 
     Args:
         backend: where the tasks run.
@@ -117,6 +119,7 @@ def record_on(backend: Backend, spec: RecorderSpec, folder: str | Path, *,
         folder: the dataset folder (created if missing).
         progress: show the job's bar on stderr (None: only on a terminal).
         on_episode: called with every finished episode, in completion order.
+        add: record new episodes after the highest index present (``vpa record --add``).
 
     Returns:
         The summary (``cluster`` names where it ran). Ctrl-C returns it with ``interrupted``
@@ -135,22 +138,40 @@ def record_on(backend: Backend, spec: RecorderSpec, folder: str | Path, *,
         raise LogWriteError(f"{out}: cannot create the dataset folder ({exc})") from exc
     t0 = time.perf_counter()
     check_env(spec).close()  # fail early, in this process, on bad parameters
-    nxt = next_index(out, spec.domain, spec.stream, spec.seed)
-    if remote is not None:  # after the bucket's episodes too
+    key = (spec.domain, spec.stream, spec.seed)
+    taken = set(indices_present(out, *key))
+    finished = set(indices_present(out, *key, finished_only=True))
+    if remote is not None:  # the bucket's episodes count too (it never holds partials)
         ids = [parse_episode_id(n[:-len(EPISODE_SUFFIX)]) for n in remote.listing()]
-        nxt = max([nxt] + [p[3] + 1 for p in ids
-                           if p is not None and p[:3] == (spec.domain, spec.stream, spec.seed)])
+        in_bucket = {p[3] for p in ids if p is not None and p[:3] == key}
+        taken |= in_bucket
+        finished |= in_bucket
+    # The local recorder's rule: episodes 0..N-1 that are missing, or N more after the last.
+    skipped: tuple[str, ...] = ()
+    if add:
+        first = max(taken, default=-1) + 1
+        todo = list(range(first, first + spec.episodes))
+        present = 0
+    else:
+        todo = [i for i in range(spec.episodes) if i not in taken]
+        present = sum(1 for i in finished if i < spec.episodes)
+        skipped = tuple(episode_id(*key, i) for i in sorted(taken - finished)
+                        if i < spec.episodes)
     where = str(folder) if remote is not None else str(out)
     done: list[EpisodeResult] = []
     interrupted = False
-    with progress_bar(spec.episodes, spec.name, "ep", progress) as bar:
+    with progress_bar(len(todo), spec.name, "ep", progress) as bar:
         try:
-            while len(done) < spec.episodes:
-                wanted = spec.episodes - len(done)
-                tasks = [EpisodeTask(spec, where, i) for i in range(nxt, nxt + wanted)]
-                nxt += wanted
+            while todo:
+                tasks = [EpisodeTask(spec, where, i) for i in todo]
+                # An index taken by another recorder meanwhile: with --add, the next free one.
+                nxt = max(todo) + 1
+                todo = []
                 for _, result in backend.map(record_task, tasks):
-                    if result is None:  # taken by another recorder: another index next round
+                    if result is None:
+                        if add:
+                            todo.append(nxt)
+                            nxt += 1
                         continue
                     done.append(result)
                     bar.update(1)
@@ -165,4 +186,5 @@ def record_on(backend: Backend, spec: RecorderSpec, folder: str | Path, *,
         transitions=sum(r.transitions for r in done), frames=sum(r.frames for r in done),
         size_bytes=sum(r.size_bytes for r in done), seconds=time.perf_counter() - t0,
         workers=backend.slots(), interrupted=interrupted,
-        episode_ids=tuple(r.episode_id for r in done), cluster=backend.describe())
+        episode_ids=tuple(r.episode_id for r in done), cluster=backend.describe(),
+        present=present, skipped_partials=skipped)

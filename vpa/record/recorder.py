@@ -310,13 +310,15 @@ def record(spec: RecorderSpec, folder: str | Path, *, workers: int = 1,
     if backend is not None:
         from vpa.record.distributed import record_on
 
-        return record_on(backend, spec, folder, progress=progress, on_episode=on_episode)
+        return record_on(backend, spec, folder, progress=progress, on_episode=on_episode,
+                         add=add)
     if is_uri(folder):  # object storage: one task per episode, each uploaded when finished
         from vpa.parallel import make_backend
         from vpa.record.distributed import record_on
 
         with make_backend(workers=max(1, workers)) as local:
-            return record_on(local, spec, folder, progress=progress, on_episode=on_episode)
+            return record_on(local, spec, folder, progress=progress, on_episode=on_episode,
+                             add=add)
     if workers < 1:
         raise errors.SpecError(f"--workers {workers}: must be >= 1")
     most = 4 * (os.cpu_count() or 1)  # one pybullet process each: more only thrashes
