@@ -56,16 +56,31 @@ def check_crcs(data: bytes) -> None:
                     raise CrcError(f"the summary section fails its CRC ({actual:#010x}, "
                                    f"recorded {crc:#010x}); its bytes were altered")
             return
-        if op == _OP_ATTACHMENT and length >= 4:
-            body = memoryview(data)[pos + 9 : end]
-            (crc,) = struct.unpack_from("<I", body, length - 4)
-            actual = zlib.crc32(body[:-4])
-            if crc != 0 and actual != crc:
-                (name_len,) = struct.unpack_from("<I", body, 16)
-                name = bytes(body[20 : 20 + name_len]).decode("utf-8", "replace")
-                raise CrcError(f"attachment {name!r} fails its CRC ({actual:#010x}, "
-                               f"recorded {crc:#010x}); its bytes were altered")
+        if op == _OP_ATTACHMENT:
+            _check_attachment_crc(memoryview(data)[pos + 9 : end])
         pos = end
+
+
+def _check_attachment_crc(body: memoryview) -> None:
+    """The CRC of one Attachment record's body. The fields are walked (log and create time,
+    name, media type, data) because a record may carry padding after its CRC, which later
+    format versions may fill."""
+    try:
+        at = 16
+        (name_len,) = struct.unpack_from("<I", body, at)
+        name = bytes(body[at + 4 : at + 4 + name_len]).decode("utf-8", "replace")
+        at += 4 + name_len
+        (media_len,) = struct.unpack_from("<I", body, at)
+        at += 4 + media_len
+        (data_len,) = struct.unpack_from("<Q", body, at)
+        at += 8 + data_len
+        (crc,) = struct.unpack_from("<I", body, at)
+    except struct.error:
+        return  # a record too short for its fields: the record scan names it
+    actual = zlib.crc32(body[:at])
+    if crc != 0 and actual != crc:
+        raise CrcError(f"attachment {name!r} fails its CRC ({actual:#010x}, "
+                       f"recorded {crc:#010x}); its bytes were altered")
 
 
 @dataclass
