@@ -5,8 +5,10 @@
     print(report.markdown())
 
 Event-sourced: the report is a projection of the episodes. Delete ``report.*`` and rebuild
-it: ``report.json`` comes out byte-identical (no clock, no randomness: the bootstrap is
-seeded; numbers are rounded to 6 decimals). The paper's numbers stand beside ours
+it: ``report.json`` comes out byte-identical on the same machine and commit (no clock, no
+randomness: the bootstrap is seeded; numbers are rounded to 6 decimals). Every report records
+where it was computed: the machine (:func:`machine_facts`: CPU model, torch version and
+threads) and the git commit of the code (:func:`git_commit`, when it runs from a checkout). The paper's numbers stand beside ours
 (:mod:`vpa.evaluate.paper`); metric definitions are in :mod:`vpa.evaluate.metrics`.
 """
 
@@ -15,6 +17,8 @@ from __future__ import annotations
 import json
 import math
 import os
+import platform
+import subprocess
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -168,6 +172,7 @@ class Report:
         """The whole report, JSON-able and deterministic."""
         return _rounded({
             "format": REPORT_FORMAT, "vpa_version": __version__, "run": self.run.name,
+            "machine": machine_facts(), "commit": git_commit(),
             "executions": len(self.outcomes), "executions_sha256": self.executions.sha256,
             "tables": [t.to_dict() for t in self.tables],
             "outcomes": [o.to_dict() for o in self.outcomes],
@@ -182,12 +187,60 @@ class Report:
         lines = [f"# Evaluation: {self.run.name}", "",
                  f"{len(self.outcomes)} execution episodes in `{self.executions.folder}` "
                  f"(sha256 `{self.executions.sha256[:12]}`); every number below is computed "
-                 "from them (`vpa report` rebuilds it).", ""]
+                 "from them (`vpa report` rebuilds it).", "", provenance_line(), ""]
         for t in self.tables:
             lines += _suite_markdown(t)
         if self.warnings:
             lines += ["## Warnings", ""] + [f"- {w}" for w in self.warnings] + [""]
         return "\n".join(lines)
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.partition(":")[2].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def machine_facts() -> dict[str, Any]:
+    """Where a report was computed: CPU model and cores, torch version and threads, Python."""
+    import torch
+
+    return {"cpu": _cpu_model(), "cores": os.cpu_count(), "torch": torch.__version__,
+            "threads": torch.get_num_threads(), "python": platform.python_version(),
+            "system": platform.system()}
+
+
+def git_commit() -> dict[str, Any] | None:
+    """The git commit of the running code (``sha``, ``dirty``: tracked files changed since),
+    or None when it does not run from a git checkout."""
+    here = Path(__file__).resolve().parent
+
+    def git(*args: str) -> str:
+        done = subprocess.run(["git", "-C", str(here), *args], capture_output=True, text=True,
+                              timeout=30, check=True)
+        return done.stdout.strip()
+
+    try:
+        sha = git("rev-parse", "HEAD")
+        dirty = bool(git("status", "--porcelain", "--untracked-files=no"))
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return {"sha": sha, "dirty": dirty}
+
+
+def provenance_line() -> str:
+    """One Markdown line: the commit and the machine a report was computed on."""
+    commit = git_commit()
+    m = machine_facts()
+    at = ("outside a git checkout" if commit is None else
+          f"at commit `{commit['sha'][:12]}`" + (" (with uncommitted changes)"
+                                                 if commit["dirty"] else ""))
+    return (f"Computed {at} on {m['cpu']} ({m['cores']} cores), torch {m['torch']}, "
+            f"{m['threads']} thread(s).")
 
 
 def _requested(label: str) -> int:
