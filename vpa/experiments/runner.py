@@ -98,6 +98,19 @@ def current_configs(kind: str, values: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def train_keys() -> list[str]:
+    """The keys of a ``[models.NAME]`` table: this version's TrainConfig fields (in the
+    target names of :func:`current_configs`) less those the runner sets, and ``data``."""
+    import dataclasses
+
+    from vpa.experiments.spec import JOB_FIELDS_SET_BY_RUNNER
+    from vpa.train.config import TrainConfig
+
+    names = [f.name for f in dataclasses.fields(TrainConfig)]
+    names = ["net" if n == "model_overrides" and "net" not in names else n for n in names]
+    return [n for n in names if n not in JOB_FIELDS_SET_BY_RUNNER] + ["data"]
+
+
 def train_config(job: ModelJob, *, preset: str, paths: Mapping[str, str], dataset: str,
                  out: str, threads: int = 0) -> Any:
     """The ``TrainConfig`` of one job (model references replaced by run folders).
@@ -188,6 +201,8 @@ class RunResult:
         markdown: the report's tables.
         rrd: the replay file ("" when none).
         seconds: wall time.
+        datasets: each dataset's folder and episode counts.
+        methods: the evaluated methods, in the experiment's order.
     """
 
     out: Path
@@ -198,6 +213,7 @@ class RunResult:
     rrd: str = ""
     seconds: float = 0.0
     datasets: dict[str, dict[str, Any]] = field(default_factory=dict)
+    methods: list[str] = field(default_factory=list)
 
 
 def _check_folder(out: Path, exp: Experiment) -> None:
@@ -332,8 +348,8 @@ def _train(exp: Experiment, out: Path, say: Say, progress: bool) -> tuple[list[S
             raise RunMismatchError(f"{run} holds a {job.name} trained with other settings; "
                                    f"delete {run} to train it again ({exc})") from exc
         figures = ", ".join(f"{k}={v:.3g}" for k, v in result.final.items())
-        detail = f"{result.steps} steps; held-out {figures}" if figures else f"{result.steps} steps"
-        say(f"{job.name}: {result.steps} steps in {result.seconds:.0f} s; {detail}")
+        detail = f"{result.steps} steps" + (f"; held-out {figures}" if figures else "")
+        say(f"{job.name}: {detail} ({result.seconds:.0f} s)")
         stages.append(Stage(f"train {job.name}", time.perf_counter() - t0, False, detail))
     return stages, paths
 
@@ -369,7 +385,7 @@ def _replay(exp: Experiment, out: Path, suite_tasks: list[str]) -> str:
 
 
 def run_experiment(exp: Experiment, out: str | Path, *, say: Say | None = None,
-                   progress: bool | None = None) -> RunResult:
+                   progress: bool | None = None, only_data: bool = False) -> RunResult:
     """Run every stage of an experiment into ``out``, reusing what is done.
 
     Args:
@@ -377,6 +393,7 @@ def run_experiment(exp: Experiment, out: str | Path, *, say: Say | None = None,
         out: the run folder.
         say: where progress lines go (default: stderr).
         progress: progress bars (None: only on a terminal).
+        only_data: stop after recording and indexing the datasets.
 
     Returns:
         What ran, the report's tables and where everything is.
@@ -395,12 +412,15 @@ def run_experiment(exp: Experiment, out: str | Path, *, say: Say | None = None,
     _check_folder(folder, exp)
     folder.mkdir(parents=True, exist_ok=True)
     _write_json(folder / EXPERIMENT_JSON, exp.settings())
-    result = RunResult(out=folder)
+    result = RunResult(out=folder, methods=exp.config.methods)
     threads_before = torch.get_num_threads()
     try:
         stage, result.datasets = _record(exp, folder, say, progress)
         result.stages.append(stage)
         result.stages.append(_build(exp, folder))
+        if only_data:
+            result.seconds = time.perf_counter() - t0
+            return result
         stages, result.models = _train(exp, folder, say, progress is not False)
         result.stages += stages
         stage, evaluated = _eval(exp, folder, result.models, say, progress)
@@ -417,7 +437,7 @@ def run_experiment(exp: Experiment, out: str | Path, *, say: Say | None = None,
                                f"{len(report.outcomes)} executions"))
     result.seconds = time.perf_counter() - t0
     _write_json(folder / RUN_JSON, {
-        "format": RUN_FORMAT, "experiment": exp.name, "file": str(exp.path),
+        "format": RUN_FORMAT, "experiment": exp.name, "file": exp.file_name,
         "file_sha256": exp.text_sha256, "preset": exp.preset, "sets": list(exp.sets),
         "title": exp.config.title, "description": exp.config.description,
         "methods": exp.config.methods, "commit": git_commit(), "machine": machine_facts(),

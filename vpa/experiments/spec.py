@@ -267,6 +267,14 @@ class Experiment:
         return {"experiment": self.name, "preset": self.preset,
                 "config": self.config.to_dict(), "recorder_specs": self.spec_sha256}
 
+    @property
+    def file_name(self) -> str:
+        """The file, relative to the repository when it is a shipped experiment."""
+        try:
+            return str(self.path.resolve().relative_to(repo_root()))
+        except ValueError:
+            return str(self.path)
+
     def spec_path(self, spec: str) -> Path:
         """A recorder spec path of the file, resolved (see :class:`RecordConfig`)."""
         return resolve_spec_path(spec, self.path)
@@ -290,6 +298,13 @@ def _job_problems(name: str, table: Any, data: Mapping[str, Any],
         return [f"{where}: {', '.join(set_here)} are set by vpa run (the dataset by "
                 f"data = \"NAME\", the run folder OUT/models/{name}, threads by the "
                 "experiment's threads)"]
+    from vpa.experiments.runner import train_keys
+
+    allowed = train_keys()
+    unknown = [k for k in table if k not in allowed]
+    if unknown:
+        return [f"{where}: unknown key(s) {', '.join(map(repr, unknown))}; valid keys here: "
+                f"{', '.join(allowed)}"]
     if "model" not in table:
         return [f"{where}: model must be set (cigan, inverse, classifier, vae)"]
     job = ModelJob.of(name, table)
