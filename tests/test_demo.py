@@ -1,5 +1,5 @@
-"""The main job end to end at debug scale: every stage runs, the outputs are what they say,
-and a second run reuses everything."""
+"""``vpa demo`` (experiments/demo.toml) end to end at debug scale: the headline first, the
+table, every output where it says, and a second run that reuses everything."""
 
 from __future__ import annotations
 
@@ -7,56 +7,71 @@ import json
 from pathlib import Path
 
 import pytest
+from support.plan_kit import one_thread
 
-from vpa.errors import RunMismatchError, SpecError
+from vpa.cli import main
 from vpa.evaluate.report import executions_folder
-from vpa.experiments.demo import DemoConfig, run_demo
+from vpa.experiments.demo import demo_out
 from vpa.log.dataset import list_episodes
 from vpa.log.reader import EpisodeReader
 
 
-def test_demo_end_to_end_and_reuse(tmp_path: Path) -> None:
-    cfg = DemoConfig(dataset=str(tmp_path / "data"), runs=str(tmp_path / "runs"), labelled=4,
-                     observation=4, epochs_cigan=1, epochs_inverse=1, epochs_classifier=1,
-                     cigan_steps_per_epoch=2, tasks=2, replay_tasks=1, preset="debug")
-    out = run_demo(cfg)
-    assert out["dataset"]["episodes"] == {"labelled": 4, "observation": 4}
+def test_demo_end_to_end_and_reuse(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "demo"
+    args = ["demo", "--preset", "debug", "--out", str(out), "--json"]
+    with one_thread():
+        assert main(args) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["headline"][0].startswith("block-wall: VPA [graph] + final approach")
+    assert "(`vpa+graph+final`) succeeds in" in summary["headline"][0]
+    assert any("in the paper" in line and "`vpa`" in line for line in summary["headline"])
     for name in ("cigan", "inverse", "tracker", "classifier"):
-        assert (Path(out["models"][name]) / "checkpoints" / "last.pt").is_file()
-    tracker = json.loads((Path(out["models"]["tracker"]) / "config.json").read_text())
-    assert tracker["cigan_images"] == "both" and tracker["cigan_model"] == out["models"]["cigan"]
-    executions = list_episodes(executions_folder(tmp_path / "runs" / "eval"))
+        assert (Path(summary["models"][name]) / "checkpoints" / "last.pt").is_file()
+    tracker = json.loads((Path(summary["models"]["tracker"]) / "config.json").read_text())
+    assert tracker["cigan_images"] == "both" and tracker["symmetries"] == "d4"
+    assert tracker["cigan_model"] == summary["models"]["cigan"]
+    executions = list_episodes(executions_folder(out / "eval"))
     facts = [EpisodeReader(p).facts.extra for p in executions]
-    methods = sorted(f["method"] for f in facts)
-    assert methods == ["inverse-only"] * 2 + ["vpa"] * 8  # vpa[+graph][+final]
+    assert sorted(f["method"] for f in facts) == ["inverse-only"] * 2 + ["vpa"] * 8
     for f in facts:  # VPA tracks with the tracker, from G's image of the observation
-        assert f["act_config"]["reconstruct_observation"] == "on"
-        assert f["models"]["inverse"]["path"] == str(Path(out["models"]["tracker"]).resolve())
-        assert f["models"]["goal_inverse"]["path"] == str(Path(out["models"]["inverse"]).resolve())
-    report = json.loads(Path(out["report"]["json"]).read_text())
-    assert "block-wall" in json.dumps(report)
-    assert "`inverse-only` | 2 |" in out["markdown"] and "`vpa` | 2 |" in out["markdown"]
-    assert "`vpa+final` | 2 |" in out["markdown"]
-    assert "`vpa+graph+final` | 2 |" in out["markdown"]
-    assert Path(out["rrd"]).is_file() and Path(out["rrd"]).stat().st_size > 0
+        assert f["act_config"]["reconstruct_observation"] is True
+        assert f["models"]["inverse"]["path"] == str(Path(summary["models"]["tracker"]).resolve())
+        assert f["models"]["goal_inverse"]["path"] == str(
+            Path(summary["models"]["inverse"]).resolve())
+    md = summary["markdown"]
+    for label in ("vpa+graph+final", "vpa+graph", "vpa+final", "vpa", "inverse-only"):
+        assert f"`{label}` | 2 |" in md
+    assert Path(summary["rrd"]).is_file() and Path(summary["rrd"]).stat().st_size > 0
     mtimes = {p: p.stat().st_mtime_ns for p in executions}
-    again = run_demo(cfg)
-    assert again["markdown"] == out["markdown"]
+    with one_thread():
+        assert main(["demo", "--preset", "debug", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert text.splitlines()[0] == summary["headline"][0]  # the best configuration first
+    assert md in text
     assert {p: p.stat().st_mtime_ns for p in executions} == mtimes
-    # An earlier demo's model of other settings (a preset default changed since): one clear
-    # error naming what to delete, never a silent reuse and never a half-loaded model.
-    saved = tmp_path / "runs" / "cigan" / "config.json"
-    old = json.loads(saved.read_text())
-    old["lr"] = old["lr"] * 2
-    saved.write_text(json.dumps(old))
-    with pytest.raises(RunMismatchError, match=r"earlier demo's cigan, trained with other "
-                                               r"settings; delete .*cigan to train it again"):
-        run_demo(cfg)
-    old["lr"] = old["lr"] / 2  # the demo's own settings again
-    saved.write_text(json.dumps(old))
-    # an earlier demo's evaluation of other settings: the same kind of line
-    ev = tmp_path / "runs" / "eval" / "eval.json"
-    ev.write_text(json.dumps({**json.loads(ev.read_text()), "seed": 7}))
-    with pytest.raises(SpecError, match=r"earlier demo's evaluation, run with other settings; "
-                                        r"delete .*eval to evaluate again"):
-        run_demo(cfg)
+    # the same folder with other settings: one line naming the key
+    assert main(["demo", "--preset", "debug", "--out", str(out), "--tasks", "1",
+                 "--set", "models.tracker.symmetries=none"]) == 2
+    err = capsys.readouterr().err
+    assert "models.tracker.symmetries is 'd4' there, 'none' now" in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_demo_record_only(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "d"
+    assert main(["demo", "--preset", "debug", "--out", str(out), "--record-only",
+                 "--json"]) == 0
+    got = json.loads(capsys.readouterr().out)
+    assert got["datasets"]["main"]["episodes"] == {
+        "recorders/block-wall-random-poke.toml": 4, "recorders/block-wall-human.toml": 4}
+    assert len(list_episodes(out / "data" / "main")) == 8
+    assert (out / "data" / "main" / "index").is_dir() and not (out / "models").exists()
+
+
+def test_demo_default_folders() -> None:
+    assert demo_out() == Path("runs/demo") and demo_out("debug") == Path("runs/demo-debug")
+
+
+def test_demo_bad_tasks(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["demo", "--tasks", "0"]) == 2
+    assert "--tasks 0: must be >= 1" in capsys.readouterr().err

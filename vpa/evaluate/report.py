@@ -8,8 +8,9 @@ Event-sourced: the report is a projection of the episodes. Delete ``report.*`` a
 it: ``report.json`` comes out byte-identical on the same machine and commit (no clock, no
 randomness: the bootstrap is seeded; numbers are rounded to 6 decimals). Every report records
 where it was computed: the machine (:func:`machine_facts`: CPU model, torch version and
-threads) and the git commit of the code (:func:`git_commit`, when it runs from a checkout). The paper's numbers stand beside ours
-(:mod:`vpa.evaluate.paper`); metric definitions are in :mod:`vpa.evaluate.metrics`.
+threads) and the git commit of the code (:func:`git_commit`, when it runs from a checkout).
+The paper's numbers stand beside ours (:mod:`vpa.evaluate.paper`); metric definitions are in
+:mod:`vpa.evaluate.metrics`.
 """
 
 from __future__ import annotations

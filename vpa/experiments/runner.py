@@ -232,12 +232,17 @@ def _check_folder(out: Path, exp: Experiment) -> None:
     for tree in (saved, mine):
         for key in RESUMABLE:
             _drop(tree, key.split("."))
-    where = first_difference(saved, mine)
+    where = first_difference(mine, saved)  # in the order of the settings: the preset first
     if where is not None:
         key = where.removeprefix("config.")
-        was, now = _get(saved, where), _get(mine, where)
-        raise SpecError(f"{out} was made with other settings: {key} is {was!r} there, "
-                        f"{now!r} now; run with the same settings or choose another --out")
+        was, now = _short(_get(saved, where)), _short(_get(mine, where))
+        raise SpecError(f"{out} was made with other settings: {key} is {was} there, "
+                        f"{now} now; run with the same settings or choose another --out")
+
+
+def _short(value: Any, limit: int = 120) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit - 5] + " ...]"
 
 
 def _drop(tree: dict[str, Any], path: list[str]) -> None:
