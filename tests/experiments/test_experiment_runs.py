@@ -113,3 +113,33 @@ def test_a_folder_that_is_not_a_run_is_refused(tmp_path: Path) -> None:
     (tmp_path / "x").write_text("mine")
     with pytest.raises(SpecError, match=r"exists and is not an experiment run"):
         run_experiment(load_experiment("demo", preset="debug"), tmp_path, say=_quiet)
+
+
+def test_vpa_run_command_and_an_edited_recorder_spec(tmp_path: Path,
+                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    from vpa.cli import main
+
+    spec = (tmp_path / "recorders" / "block-wall-random-poke.toml")
+    spec.parent.mkdir()
+    spec.write_text(Path(load_experiment("demo").spec_path(
+        "recorders/block-wall-random-poke.toml")).read_text())
+    exp = tmp_path / "experiments" / "mine.toml"
+    exp.parent.mkdir()
+    demo = load_experiment("demo").path.read_text()
+    exp.write_text(demo.replace('"recorders/block-wall-human.toml"',
+                                f'"{load_experiment("demo").spec_path("recorders/block-wall-human.toml")}"'))
+    out = tmp_path / "out"
+    args = ["run", str(exp), "--preset", "debug", "--out", str(out), "--set", "eval.tasks=1",
+            "--set", 'eval.methods=["inverse-only"]', "--set", "replay_tasks=0"]
+    with one_thread():
+        assert main(args) == 0
+    text = capsys.readouterr().out
+    assert "| `inverse-only` | 1 |" in text and "vpa run mine finished" in text
+    # the spec beside the experiment's folder was used; editing it is a change of settings
+    spec.write_text(spec.read_text().replace('wall = "fixed"', 'wall = "random"'))
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert "recorder_specs.recorders/block-wall-random-poke.toml is '" in err
+    assert len(err.splitlines()) == 1 and err.startswith("vpa run: error: ")
+    assert main(["run", "nope"]) == 2
+    assert "nope: no such experiment file" in capsys.readouterr().err

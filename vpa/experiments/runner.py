@@ -254,10 +254,15 @@ def _drop(tree: dict[str, Any], path: list[str]) -> None:
 
 
 def _get(tree: Any, dotted: str) -> Any:
-    node = tree
-    for part in dotted.split("."):
-        node = node.get(part) if isinstance(node, dict) else None
-    return node
+    """The value at a dotted path whose keys may hold dots themselves (spec file names)."""
+    if not dotted:
+        return tree
+    if not isinstance(tree, dict):
+        return None
+    for key in sorted(tree, key=len, reverse=True):
+        if dotted == key or dotted.startswith(f"{key}."):
+            return _get(tree[key], dotted[len(key) + 1:])
+    return None
 
 
 def _write_json(path: Path, data: Any) -> None:

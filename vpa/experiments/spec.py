@@ -81,7 +81,8 @@ class RecordConfig(Config):
 
     Attributes:
         spec: the recorder spec file (``recorders/*.toml``); a relative path is looked up
-            in the working directory, then beside the ``experiments/`` folder of the file.
+            beside the experiment file's folder (``experiments/``), then in the working
+            directory.
         episodes: episodes of this spec and seed in the dataset (0: the spec's own count).
         seed: the spec seed (-1: the spec's own).
     """
@@ -387,12 +388,13 @@ def find_experiment(name_or_path: str | Path) -> Path:
 
 
 def resolve_spec_path(spec: str, experiment: Path) -> Path:
-    """A recorder spec path: as given, else in the working directory, else beside the
-    experiment file's folder (the repository of the shipped experiments)."""
+    """A recorder spec path: absolute, or relative to the folder above the experiment file's
+    (the repository of ``experiments/NAME.toml``), else to the working directory."""
     p = Path(spec)
-    if p.is_absolute() or p.is_file():
+    if p.is_absolute():
         return p
-    return experiment.resolve().parent.parent / p
+    beside = experiment.resolve().parent.parent / p
+    return beside if beside.is_file() or not p.is_file() else p
 
 
 def _sha256(text: str) -> str:
