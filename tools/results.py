@@ -36,6 +36,14 @@ share of tasks within the domain's radius (± binomial standard error); L2 is th
 distance to the goal, mean ± std over tasks (a run stops at success unless
 `eval.act.stop_at_success=false`). The paper's figures stand beside ours where the paper has
 the row.
+
+An experiment file (`experiments/NAME.toml`) names its data (recorder specs and counts),
+every model job (a training config: preset and settings) and the evaluation (suite, methods,
+act and plan settings). `vpa run NAME` runs every stage into `runs/NAME/` (`data/`,
+`models/`, `eval/`, `run.json`), reuses what is finished and resumes what is not;
+`--preset debug` runs the whole experiment on tiny models in about a minute, `--set
+eval.tasks=5` (any dotted key of the file, TOML value) overrides a setting, and a folder made
+with other settings is refused, naming the key that differs. `vpa demo` is `vpa run demo`.
 """
 
 
