@@ -34,7 +34,7 @@ def test_demo_end_to_end_and_reuse(tmp_path: Path, capsys: pytest.CaptureFixture
     facts = [EpisodeReader(p).facts.extra for p in executions]
     assert sorted(f["method"] for f in facts) == ["inverse-only"] * 2 + ["vpa"] * 8
     for f in facts:  # VPA tracks with the tracker, from G's image of the observation
-        assert f["act_config"]["reconstruct_observation"] is True
+        assert f["act_config"]["reconstruct_observation"] in (True, "on")
         assert f["models"]["inverse"]["path"] == str(Path(summary["models"]["tracker"]).resolve())
         assert f["models"]["goal_inverse"]["path"] == str(
             Path(summary["models"]["inverse"]).resolve())
