@@ -191,9 +191,10 @@ def render(runs: dict[str, Run]) -> str:
             lines += run_section(run)
             continue
         command = "vpa demo" if name == "demo" else f"vpa run {name}"
+        takes = "minutes" if name == "demo" else "hours"
         lines += [f"Not yet run at this commit: [`experiments/{name}.toml`]"
-                  f"(../experiments/{name}.toml). Make it with `{command}` (then "
-                  "`python tools/results.py`); on a 2-core CPU this takes hours "
+                  f"(../experiments/{name}.toml). Make it with `{command}`, then "
+                  f"`python tools/results.py`; on a 2-core CPU it takes {takes} "
                   f"(`{command} --preset debug` checks every stage in about a minute).", ""]
         if description:
             lines += [description, ""]
