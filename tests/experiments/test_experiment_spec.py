@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from vpa.errors import SpecError
-from vpa.experiments.runner import current_configs, eval_config, train_config
+from vpa.experiments.runner import eval_config, train_config
 from vpa.experiments.spec import (
     SCHEDULE_FIELDS,
     find_experiment,
@@ -77,7 +77,7 @@ def test_rope_settings_of_the_best_rows() -> None:
         assert exp.config.eval["act"]["plan"]["graph"]["redraw_retries"] == 20
         cfg = eval_config(exp.config.eval, paths={n: f"m/{n}" for n in exp.config.models},
                           datasets={}, out="o")
-        assert cfg.act["plan_options"]["graph"]["redraw_retries"] == 20
+        assert cfg.act.plan.graph.redraw_retries == 20
 
 
 def test_find_by_name_or_path(tmp_path: Path) -> None:
@@ -106,7 +106,7 @@ def test_find_by_name_or_path(tmp_path: Path) -> None:
      r"exp\.toml: data\.main: record\[0\]: episodes must be >= 0, got -1|"
      r"exp\.toml: data\.main.*episodes must be >= 0"),
     (DEMO.replace("reconstruct_observation = true", "reconstruct_observation = 3"),
-     r"exp\.toml: eval: .*reconstruct_observation must be true or false"),
+     r"exp\.toml: eval: act: reconstruct_observation 3 is not one of auto, on, off"),
     (DEMO.replace('model = "cigan"', 'model = "cigan"\ndataset = "x"'),
      r"models\.cigan: dataset are set by vpa run"),
     (DEMO.replace("[debug]", "[debug]\nsteps = 3"),
@@ -142,7 +142,7 @@ def test_overrides_are_dotted_toml_literals() -> None:
     assert exp.sets[0] == "eval.tasks=5"
     cigan = next(j for j in exp.config.jobs() if j.name == "cigan")
     cfg = train_config(cigan, preset="small", paths={}, dataset="d", out="o")
-    assert cfg.to_dict().get("net", cfg.to_dict().get("model_overrides")) == {"z_dim": 0}
+    assert cfg.net.to_dict() == {"z_dim": 0}
     assert cfg.epochs == 8 and cfg.batch_size == 32 and cfg.max_steps_per_epoch == 150
     assert [r.episodes for r in exp.config.datasets()["main"].record] == [3]
     with pytest.raises(SpecError, match=r"--set models\.cigann\.epochs=3: models\.cigann is not "
@@ -167,12 +167,3 @@ def test_debug_preset_shrinks_everything() -> None:
     cfg = train_config(cigan, preset="debug", paths={}, dataset="d", out="o")
     assert (cfg.epochs, cfg.batch_size, cfg.max_steps_per_epoch) == (2, 8, 3)
     assert debug.settings() != full.settings()
-
-
-def test_translation_of_the_plan_table() -> None:
-    got = current_configs("eval", {"act": {"max_steps": 9, "plan": {
-        "planner": "graph", "samples": 4, "waypoints": 6, "graph": {"redraw_retries": 20}}}})
-    act = got["act"]
-    if "plan" not in act:  # this version's ActConfig spreads the plan's fields
-        assert act == {"max_steps": 9, "planner": "graph", "n_plan_samples": 4,
-                       "waypoints": 6, "plan_options": {"graph": {"redraw_retries": 20}}}

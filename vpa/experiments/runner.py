@@ -63,52 +63,16 @@ def _say(msg: str) -> None:
 # -- the configs of the stages -----------------------------------------------------------------
 
 
-def current_configs(kind: str, values: dict[str, Any]) -> dict[str, Any]:
-    """Experiment settings (the config tree's target names) in the fields that this
-    version's ``TrainConfig`` / ``EvalConfig`` take; ``kind`` is ``train`` or ``eval``.
-
-    ``net`` (a model's own fields) is ``model_overrides`` here; ``act.plan`` is spread over
-    ``act.planner``, ``act.waypoints``, ``act.n_plan_samples`` and ``act.plan_options``;
-    ``rl`` is a dict of FQIConfig fields either way.
-    """
-    import dataclasses
-
-    out = dict(values)
-    if kind == "train":
-        from vpa.train.config import TrainConfig
-
-        names = {f.name for f in dataclasses.fields(TrainConfig)}
-        if "net" in out and "net" not in names:
-            out["model_overrides"] = out.pop("net")
-        return out
-    from vpa.act.loop import ActConfig
-
-    act_names = {f.name for f in dataclasses.fields(ActConfig)}
-    act = dict(out.get("act", {}))
-    if "plan" in act and "plan" not in act_names:
-        plan = dict(act.pop("plan"))
-        for target, here in (("planner", "planner"), ("waypoints", "waypoints"),
-                             ("samples", "n_plan_samples")):
-            if target in plan:
-                act[here] = plan.pop(target)
-        if plan:
-            act["plan_options"] = plan
-    if act or "act" in out:
-        out["act"] = act
-    return out
-
-
 def train_keys() -> list[str]:
-    """The keys of a ``[models.NAME]`` table: this version's TrainConfig fields (in the
-    target names of :func:`current_configs`) less those the runner sets, and ``data``."""
+    """The keys of a ``[models.NAME]`` table: the TrainConfig fields less those the runner
+    sets, and ``data``."""
     import dataclasses
 
     from vpa.experiments.spec import JOB_FIELDS_SET_BY_RUNNER
     from vpa.train.config import TrainConfig
 
-    names = [f.name for f in dataclasses.fields(TrainConfig)]
-    names = ["net" if n == "model_overrides" and "net" not in names else n for n in names]
-    return [n for n in names if n not in JOB_FIELDS_SET_BY_RUNNER] + ["data"]
+    return [f.name for f in dataclasses.fields(TrainConfig)
+            if f.name not in JOB_FIELDS_SET_BY_RUNNER] + ["data"]
 
 
 def train_config(job: ModelJob, *, preset: str, paths: Mapping[str, str], dataset: str,
@@ -124,7 +88,6 @@ def train_config(job: ModelJob, *, preset: str, paths: Mapping[str, str], datase
     for ref in MODEL_REFERENCES:
         if values.get(ref):
             values[ref] = paths[values[ref]]
-    values = current_configs("train", values)
     return resolve(str(job.values["model"]), dataset, out, preset, threads=threads or None,
                    **values)
 
@@ -145,8 +108,7 @@ def eval_config(table: Mapping[str, Any], *, paths: Mapping[str, str],
             values[ref] = paths[values[ref]]
     if values.get("dataset"):
         values["dataset"] = datasets[values["dataset"]]
-    values = current_configs("eval", {**values, "out": out, "threads": threads})
-    return EvalConfig.from_dict(values)
+    return EvalConfig.from_dict({**values, "out": out, "threads": threads})
 
 
 def check_eval(cfg: Any) -> None:
