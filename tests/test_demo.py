@@ -53,7 +53,7 @@ def test_demo_end_to_end_and_reuse(tmp_path: Path, capsys: pytest.CaptureFixture
     assert main(["demo", "--preset", "debug", "--out", str(out), "--tasks", "1",
                  "--set", "models.tracker.symmetries=none"]) == 2
     err = capsys.readouterr().err
-    assert "models.tracker.symmetries is 'd4' there, 'none' now" in err
+    assert "(models.tracker.symmetries: 'd4' there, 'none' now)" in err
     assert len(err.strip().splitlines()) == 1
 
 

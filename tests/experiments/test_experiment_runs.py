@@ -93,12 +93,12 @@ def test_a_folder_of_other_settings_is_refused(tmp_path: Path) -> None:
         run_experiment(load_experiment("demo", preset="debug", sets=sets), out, say=_quiet,
                        progress=False)
     other = load_experiment("demo", preset="debug", sets=[*sets, "models.cigan.lr=0.001"])
-    with pytest.raises(SpecError, match=r"demo was made with other settings: models\.cigan\.lr "
-                                        r"is None there, 0\.001 now; run with the same "
+    with pytest.raises(SpecError, match=r"demo was made with other settings \(models\.cigan\.lr: "
+                                        r"None there, 0\.001 now\); run with the same "
                                         r"settings or choose another --out"):
         run_experiment(other, out, say=_quiet, progress=False)
     full = load_experiment("demo", sets=sets)
-    with pytest.raises(SpecError, match=r"other settings: preset is 'debug' there, '' now"):
+    with pytest.raises(SpecError, match=r"other settings \(preset: 'debug' there, '' now\)"):
         run_experiment(full, out, say=_quiet, progress=False)
     # more tasks or another method resume the evaluation (vpa eval's own resumable fields)
     more = load_experiment("demo", preset="debug", sets=[*sets[2:], "eval.tasks=1",
@@ -139,7 +139,7 @@ def test_vpa_run_command_and_an_edited_recorder_spec(tmp_path: Path,
     spec.write_text(spec.read_text().replace('wall = "fixed"', 'wall = "random"'))
     assert main(args) == 2
     err = capsys.readouterr().err.strip()
-    assert "recorder_specs.recorders/block-wall-random-poke.toml is '" in err
+    assert "(recorder_specs.recorders/block-wall-random-poke.toml: '" in err
     assert len(err.splitlines()) == 1 and err.startswith("vpa run: error: ")
     assert main(["run", "nope"]) == 2
     assert "nope: no such experiment file" in capsys.readouterr().err

@@ -198,8 +198,10 @@ def _check_folder(out: Path, exp: Experiment) -> None:
     if where is not None:
         key = where.removeprefix("config.")
         was, now = _short(_get(saved, where)), _short(_get(mine, where))
-        raise SpecError(f"{out} was made with other settings: {key} is {was} there, "
-                        f"{now} now; run with the same settings or choose another --out")
+        # the wording of vpa.config.describe_difference (whose paths cannot hold the dots of
+        # the recorder specs' file names)
+        raise SpecError(f"{out} was made with other settings ({key}: {was} there, {now} now); "
+                        "run with the same settings or choose another --out")
 
 
 def _short(value: Any, limit: int = 120) -> str:
