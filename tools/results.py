@@ -123,14 +123,15 @@ def run_section(run: Run) -> list[str]:
     where = (f"commit `{sha}`" + (" with uncommitted changes" if ran_at.get("dirty") else "")
              if sha else "outside a git checkout")
     m = r.get("machine") or {}
-    minutes = float(r.get("seconds", 0)) / 60
+    made = [s for s in (r.get("made_by") or {}).values() if not s.get("reused")]
+    minutes = sum(float(s.get("seconds", 0)) for s in made) / 60
     sets = " ".join(f"--set {s}" for s in r.get("sets", []))
     command = (f"vpa run {r['experiment']}" + (f" --preset {r['preset']}" if r.get("preset")
                                                else "") + (f" {sets}" if sets else ""))
     lines = [f"Experiment [`{r['file']}`](../{r['file']}) (sha256 `{r['file_sha256'][:12]}`), "
              f"`{command}`, run at {where} on {m.get('cpu', '?')} ({m.get('cores', '?')} "
-             f"cores, torch {m.get('torch', '?')}, {m.get('threads', '?')} thread(s)) in "
-             f"{minutes:.1f} min.", ""]
+             f"cores, torch {m.get('torch', '?')}, {m.get('threads', '?')} thread(s))"
+             + (f"; its stages took {minutes:.1f} min" if made else "") + ".", ""]
     if r.get("description"):
         lines += [str(r["description"]), ""]
     for table in run.report["tables"]:

@@ -69,6 +69,8 @@ def test_experiment_end_to_end_on_debug(tmp_path: Path, name: str) -> None:
     with one_thread():
         again = run_experiment(exp, out, say=_quiet, progress=False)
     assert all(s.reused for s in again.stages[:-1]), again.stages
+    made = json.loads((out / RUN_JSON).read_text())["made_by"]
+    assert made["record"] == run["made_by"]["record"] and not made["record"]["reused"]
     assert {p: p.stat().st_mtime_ns for p in executions} == mtimes
     assert again.markdown == result.markdown
 

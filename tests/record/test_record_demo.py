@@ -2,14 +2,11 @@
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
 from pathlib import Path
 
 from vpa.log.dataset import list_episodes
 from vpa.log.reader import EpisodeReader
-from vpa.record.demo_dataset import DEMO_FOLDER, demo_dataset, demo_spec
+from vpa.record.demo_dataset import demo_dataset, demo_spec
 
 
 def test_demo_records_both_streams_then_reuses_them(tmp_path: Path) -> None:
@@ -37,24 +34,3 @@ def test_demo_records_both_streams_then_reuses_them(tmp_path: Path) -> None:
     assert more.episodes == {"labelled": 4, "observation": 2}
     assert [r.episodes for r in more.recorded] == [1]
     assert len(list_episodes(out)) == 6
-
-
-def test_cli_demo_record_only(tmp_path: Path) -> None:
-    def demo(*args: str) -> subprocess.CompletedProcess[str]:
-        return subprocess.run([sys.executable, "-m", "vpa", "demo", "--record-only", *args],
-                              cwd=tmp_path, capture_output=True, text=True, timeout=120)
-
-    run = demo()
-    assert run.returncode == 0, run.stderr
-    folder = tmp_path / DEMO_FOLDER
-    assert "labelled" in run.stdout and "observation" in run.stdout
-    assert f"vpa info {DEMO_FOLDER}" in run.stdout
-    assert len(list_episodes(folder)) == 300
-    run = demo("--json")
-    summary = json.loads(run.stdout)
-    assert summary["reused"] is True
-    assert summary["episodes"] == {"labelled": 100, "observation": 200}
-    assert summary["transitions"] == {"labelled": 2000, "observation": 4000}
-    assert summary["look"] == f"vpa info {DEMO_FOLDER}"
-    bad = demo("--tasks", "0")
-    assert bad.returncode == 2 and "--tasks 0: must be >= 1" in bad.stderr

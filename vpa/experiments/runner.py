@@ -415,7 +415,22 @@ def run_experiment(exp: Experiment, out: str | Path, *, say: Say | None = None,
         "file_sha256": exp.text_sha256, "preset": exp.preset, "sets": list(exp.sets),
         "title": exp.config.title, "description": exp.config.description,
         "methods": exp.config.methods, "commit": git_commit(), "machine": machine_facts(),
-        "stages": [s.to_dict() for s in result.stages], "models": result.models,
+        "stages": [s.to_dict() for s in result.stages],
+        "made_by": _made_by(folder, result.stages), "models": result.models,
         "datasets": result.datasets, "report": result.report, "rrd": result.rrd,
         "seconds": round(result.seconds, 1)})
     return result
+
+
+def _made_by(folder: Path, stages: list[Stage]) -> dict[str, dict[str, Any]]:
+    """Per stage, the run that did its work: this one, or (for a reused stage) the one that
+    the previous ``run.json`` names, so that a rerun keeps the time the work took."""
+    try:
+        before = json.loads((folder / RUN_JSON).read_text()).get("made_by", {})
+    except (OSError, ValueError, AttributeError):
+        before = {}
+    out = {}
+    for s in stages:
+        earlier = before.get(s.name) if isinstance(before, dict) else None
+        out[s.name] = earlier if s.reused and isinstance(earlier, dict) else s.to_dict()
+    return out
