@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from vpa import __version__
+from vpa.domains import find as find_profile
 from vpa.errors import DatasetError
 from vpa.evaluate import paper
 from vpa.evaluate.executions import RAN_WITH, Executions, Outcome, read_outcomes
@@ -100,10 +101,20 @@ class SuiteTable:
                                "hand_selected": self.hand_selected,
                                "ran_with": self.ran_with(),
                                "paper_table": paper.TABLE_NAMES.get(self.domain)}
-        if self.domain == "rope-moving":
-            out["paper_rope"] = {"plausible_rate": paper.ROPE_MOVING_PLAUSIBLE,
-                                 "success_of_plausible": paper.ROPE_MOVING_SUCCESS_OF_PLAUSIBLE}
+        rope = _paper_rope(self.domain)
+        if rope is not None:
+            out["paper_rope"] = {"plausible_rate": rope[0], "success_of_plausible": rope[1]}
         return out
+
+
+def _paper_rope(domain: str) -> tuple[float, float] | None:
+    """The paper's (plausible-plan rate, success of plausible plans) for a domain, if it
+    reports them (its profile's ``paper_notes``)."""
+    prof = find_profile(domain)
+    notes = prof.paper_notes if prof is not None else {}
+    if "plausible_plans" not in notes:
+        return None
+    return notes["plausible_plans"], notes["success_of_plausible"]
 
 
 @dataclass
@@ -293,14 +304,12 @@ def _suite_markdown(t: SuiteTable) -> list[str]:
     lines.append("")
     checked = [r for r in t.rows if r.plans_checked]
     if checked:
+        rope = _paper_rope(t.domain)
         lines += ["| Method | Plans checked | Plausible | Success of plausible |"
-                  + (" Paper: plausible | Paper: success of plausible |"
-                     if t.domain == "rope-moving" else ""),
-                  "|---|--:|---|---|" + ("---|---|" if t.domain == "rope-moving" else "")]
+                  + (" Paper: plausible | Paper: success of plausible |" if rope else ""),
+                  "|---|--:|---|---|" + ("---|---|" if rope else "")]
         for r in checked:
-            extra = (f" {_pct(paper.ROPE_MOVING_PLAUSIBLE)} | "
-                     f"{_pct(paper.ROPE_MOVING_SUCCESS_OF_PLAUSIBLE)} |"
-                     if t.domain == "rope-moving" else "")
+            extra = f" {_pct(rope[0])} | {_pct(rope[1])} |" if rope else ""
             lines.append(f"| {title(r.label)} | {r.plans_checked} | "
                          f"{_pct(r.plausible_rate)} ({r.plausible}) | "
                          f"{_pct(r.success_of_plausible)} ({r.successes_of_plausible}) |{extra}")
