@@ -338,7 +338,16 @@ def _eval(exp: Experiment, out: Path, paths: Mapping[str, str], say: Say,
                       threads=exp.config.threads)
     say(f"evaluating {', '.join(cfg.methods)} on {cfg.tasks or 'every'} {cfg.suite} task(s) "
         f"→ {cfg.out}")
-    result = evaluate(cfg, progress=progress)
+    workers = exp.config.workers
+    if workers > 1:  # one process per suite task at a time, each on its share of the cores
+        from vpa.parallel import make_backend
+
+        if not cfg.threads:
+            cfg = cfg.replace(threads=max(1, (os.cpu_count() or 1) // workers))
+        with make_backend(workers=workers) as backend:
+            result = evaluate(cfg, progress=progress, backend=backend)
+    else:
+        result = evaluate(cfg, progress=progress)
     detail = f"ran {result.ran} executions, {result.skipped} already there"
     return Stage("eval", time.perf_counter() - t0, not result.ran, detail), result
 

@@ -138,7 +138,8 @@ class ExperimentConfig(Config):
         description: what the experiment measures (one line).
         title: the heading of its table in ``docs/results.md``.
         threads: torch CPU threads of every stage (0: torch's default).
-        workers: recorder worker processes.
+        workers: worker processes of the recording and evaluation stages (evaluation: one
+            suite task per process at a time).
         replay_tasks: the executions of this many tasks go into ``OUT/executions.rrd``
             (0: none).
         data: datasets by name, each a :class:`DatasetConfig` table.
