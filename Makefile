@@ -4,7 +4,7 @@ PY ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup demo test test-viewer test-scale lint clean interop-lerobot
+.PHONY: setup demo test test-slow test-viewer test-scale lint clean interop-lerobot
 
 $(BIN)/vpa: pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -21,6 +21,10 @@ demo: setup
 
 test: setup
 	$(BIN)/python -m pytest -q
+
+# The long tests left out of the default run (the larger experiment files end to end, ...).
+test-slow: setup
+	$(BIN)/python -m pytest -q -m slow
 
 # The replay drawn by the Rerun web viewer in headless Chromium (apt-get install -y chromium)
 test-viewer: setup
