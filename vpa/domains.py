@@ -22,7 +22,7 @@ from types import MappingProxyType
 from typing import Any
 
 from vpa.errors import SpecError
-from vpa.evaluate.paper import (
+from vpa.paper import (
     ROPE_MOVING_PLAUSIBLE,
     ROPE_MOVING_SUCCESS_OF_PLAUSIBLE,
     TABLE_I,
