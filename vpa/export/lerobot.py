@@ -48,7 +48,7 @@ import pyarrow.parquet as pq
 from vpa import __version__
 from vpa.data.index import DatasetIndex
 from vpa.errors import DatasetError
-from vpa.ingest.convert import encode_png_fast
+from vpa.log.schema import encode_png
 
 CODEBASE_VERSION = "v3.0"
 CHUNKS_SIZE = 1000
@@ -361,7 +361,7 @@ def _write(index: DatasetIndex, root: Path, segments: list[tuple[int, np.ndarray
 
 
 def _png_column(images: np.ndarray) -> pa.Array:
-    return pa.array([{"bytes": encode_png_fast(np.ascontiguousarray(img)), "path": None}
+    return pa.array([{"bytes": encode_png(np.ascontiguousarray(img)), "path": None}
                      for img in images], type=IMAGE_TYPE)
 
 
