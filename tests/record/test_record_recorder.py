@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 from support.record_kit import content, our_stderr, run_vpa
 
+from vpa.errors import LogReadError
 from vpa.log.dataset import list_episodes, list_partials
 from vpa.log.reader import EpisodeReader
 from vpa.log.recover import recover
@@ -157,8 +158,14 @@ def test_interrupt_keeps_finished_episodes_and_aborts_the_rest(
     partials = list_partials(out)
     assert len(partials) <= workers
     for p in partials:
-        if p.stat().st_size > 1000:  # not killed before its header
-            assert EpisodeReader(recover(p)).status == "recovered"
+        if p.stat().st_size <= 1000:  # killed before its header
+            continue
+        try:
+            recovered = recover(p)
+        except LogReadError as exc:  # stopped before its first frame: left as it is
+            assert "holds no step" in str(exc) and p.exists()
+            continue
+        assert EpisodeReader(recovered).status == "recovered"
 
 
 def test_killed_parent_stops_its_workers(tmp_path: Path,
