@@ -242,19 +242,6 @@ def check_keys(cls: type, data: Mapping[str, Any], where: str = "") -> None:
                         f"here: {', '.join(allowed)}")
 
 
-def known_fields(cls: type, data: Mapping[str, Any], what: str) -> dict[str, Any]:
-    """``data`` as a dict, after checking every key is a field of the dataclass ``cls``.
-
-    Raises:
-        SpecError: naming the unknown keys and the allowed ones.
-    """
-    allowed = [f.name for f in dataclasses.fields(cls)]
-    unknown = sorted(set(data) - set(allowed))
-    if unknown:
-        raise SpecError(f"{what}: unknown key(s) {unknown}; valid keys here: {allowed}")
-    return dict(data)
-
-
 def parse_set(item: str) -> tuple[list[str], Any]:
     """``a.b.c=VALUE`` → (``["a", "b", "c"]``, the TOML literal VALUE).
 

@@ -43,7 +43,6 @@ applies the ``[debug]`` table, so that the whole experiment runs in seconds.
 from __future__ import annotations
 
 import copy
-import dataclasses
 import hashlib
 import re
 import tomllib
@@ -527,8 +526,3 @@ def resolve_tree(tree: Mapping[str, Any], path: Path, preset: str = "",
         apply_set(raw, item)
     shas, _ = _spec_facts(raw, path)  # an override may name other specs
     return ExperimentConfig.from_dict(raw), shas
-
-
-def experiment_fields() -> list[str]:
-    """The top-level keys of an experiment file."""
-    return [f.name for f in dataclasses.fields(ExperimentConfig)]

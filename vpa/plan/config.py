@@ -31,8 +31,6 @@ class EncodeInit(enum.StrEnum):
     PRIOR = "prior"
 
 
-ENCODE_INITS = tuple(m.value for m in EncodeInit)
-
 
 @dataclass(frozen=True)
 class EncodeConfig(Config):
@@ -60,8 +58,6 @@ class Prune(enum.StrEnum):
     LAZY = "lazy"
     EAGER = "eager"
 
-
-PRUNE_MODES = tuple(m.value for m in Prune)
 
 
 @dataclass(frozen=True)
