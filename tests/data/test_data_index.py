@@ -140,6 +140,41 @@ def test_incremental_build_reads_only_new_or_changed_and_equals_a_rebuild(
                                 "context.npy", "stats.json", "splits.json", "provenance.json"}
 
 
+def test_an_up_to_date_index_is_left_untouched(dataset: Path) -> None:
+    first = build_index(dataset)
+    before = {p.name: p.stat().st_mtime_ns for p in (dataset / "index").iterdir()}
+    again = build_index(dataset)
+    assert {p.name: p.stat().st_mtime_ns for p in (dataset / "index").iterdir()} == before
+    assert (again.read, again.reused, again.episodes) == (0, 6, 6)
+    assert (again.index_sha256, again.streams) == (first.index_sha256, first.streams)
+    # another split config is a rebuild, and so is --full
+    assert build_index(dataset, config=BuildConfig(val_fraction=0.5)).reused == 6
+    assert DatasetIndex.open(dataset).provenance["config"]["val_fraction"] == 0.5
+    build_index(dataset, config=BuildConfig(val_fraction=0.5), full=True)
+    assert (dataset / "index" / "provenance.json").stat().st_mtime_ns != before[
+        "provenance.json"]
+
+
+def _build_and_open(folder: str) -> int:
+    counts = set()
+    for _ in range(10):
+        build_index(folder)
+        counts.add(DatasetIndex.open(folder).num_episodes)
+    return counts.pop() if len(counts) == 1 else -1
+
+
+def test_builds_of_one_folder_from_several_processes_never_see_a_half_index(
+        dataset: Path, make_episode) -> None:
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    build_index(dataset)
+    make_episode(dataset, stream=STREAM_LABELLED, steps=5, seed=11)  # stale: all must build
+    with cf.ProcessPoolExecutor(4, mp_context=mp.get_context("spawn")) as pool:
+        counts = list(pool.map(_build_and_open, [str(dataset)] * 4))
+    assert counts == [7] * 4
+
+
 def test_a_stale_or_missing_index_says_run_vpa_build(dataset: Path, make_episode) -> None:
     with pytest.raises(DatasetError, match=r"has no index .*run `vpa build "):
         DatasetIndex.open(dataset)

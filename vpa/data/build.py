@@ -12,12 +12,13 @@ looks valid but is not. Deleting ``index/`` and rebuilding gives byte-identical 
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import hashlib
 import io
 import json
 import os
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -286,9 +287,59 @@ def build_index(folder: str | Path, *, config: BuildConfig | None = None, full: 
         DatasetError: the folder is missing, has no episodes, every episode was refused,
             ``index`` is not a folder, or episodes have different image shapes.
     """
-    t0 = time.perf_counter()
-    cfg = config or BuildConfig()
     root = Path(folder)
+    list_episodes(root)  # refuses a missing folder before it is locked
+    with _build_lock(root):
+        return _build_locked(root, config or BuildConfig(), full, progress)
+
+
+@contextlib.contextmanager
+def _build_lock(root: Path) -> Iterator[None]:
+    """Hold an exclusive lock on the dataset folder while its index is built.
+
+    Two processes that index one folder at once (evaluation workers, a ``vpa build`` next to a
+    training run) would otherwise invalidate each other's ``provenance.json`` mid-read; the
+    second waits and then finds the index up to date. The lock is on the folder itself, so it
+    leaves no file behind and is released when the process dies.
+    """
+    fd = os.open(root, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # closing releases the lock
+
+
+def _up_to_date(root: Path, cfg: BuildConfig) -> BuildReport | None:
+    """The report of the present index when it matches the episode files and ``cfg``, else
+    None (then it is built)."""
+    from vpa.data.index import DatasetIndex
+
+    try:
+        index = DatasetIndex.open(root)
+    except DatasetError:
+        return None
+    prov = index.provenance
+    if (prov.get("config") != asdict(cfg) or prov.get("vpa_version") != __version__
+            or "refused" not in prov):
+        return None
+    refused = [(r["file"], r["reason"]) for r in prov["refused"]]
+    return BuildReport(folder=str(root), episodes=int(prov["episodes"]),
+                       frames=int(prov["frames"]), reused=int(prov["episodes"]),
+                       index_sha256=str(prov["index_sha256"]),
+                       streams=dict(prov.get("streams", {})), refused=refused)
+
+
+def _build_locked(root: Path, cfg: BuildConfig, full: bool,
+                  progress: Progress | None) -> BuildReport:
+    t0 = time.perf_counter()
+    if not full:
+        same = _up_to_date(root, cfg)
+        if same is not None:  # nothing to write: readers of this index are left undisturbed
+            if progress is not None:
+                progress(same.episodes + len(same.refused))
+            same.seconds = time.perf_counter() - t0
+            return same
     files = list_episodes(root)
     if not files:
         raise DatasetError(f"{root}: no episode files (*.mcap) to index; record or convert "
