@@ -133,3 +133,34 @@ def test_images_that_do_not_fit_raise_convert_errors(tmp_path: Path) -> None:
         {"op": "grayscale"}, {"op": "remove_background", "color": [1, 2, 3]}]})
     with pytest.raises(ConvertError, match="color has 3 values but the image has 1"):
         gray_then_color(scene(0))
+
+
+@pytest.mark.parametrize(("steps", "size", "factor"), [
+    ([{"op": "crop", "x": 80, "y": 0, "width": 480, "height": 480}], 64, 4),
+    ([], 64, 4),  # 640x480: halved twice on both sides by the final resize
+    ([{"op": "crop", "x": 80, "y": 0, "width": 480, "height": 480}], 32, 8),
+    ([{"op": "crop", "x": 82, "y": 0, "width": 480, "height": 480}], 64, 2),  # x on 2, not 4
+    ([{"op": "crop", "x": 81, "y": 0, "width": 480, "height": 480}], 64, 1),
+    ([{"op": "crop", "x": 0, "y": 0, "width": 200, "height": 200}], 64, 2),  # halved once
+    ([{"op": "grayscale"}, {"op": "channel", "index": 0}], 64, 4),
+    ([{"op": "remove_background", "color": [0, 0, 0]}], 64, 1),  # thresholds on full pixels
+    ([{"op": "resize", "size": 128}], 64, 1),
+    ([{"op": "crop", "x": 0, "y": 0, "width": 700, "height": 480}], 64, 1),  # does not fit
+])
+def test_reduced_scale_is_chosen_only_where_the_frame_stays_the_same(
+        steps: list[dict[str, Any]], size: int, factor: int) -> None:
+    pre = Preprocess.from_dict({"steps": steps, "size": size})
+    f, small = pre.reduced(640, 480)
+    assert f == factor
+    img = scene(0, 640, 480)
+    if f == 1:
+        assert small is pre
+        return
+    # the frame from the box-averaged 1/f image equals the full-size pipeline's
+    quarter = img
+    while quarter.shape[1] > 640 // f:
+        quarter = cv2.resize(quarter, (quarter.shape[1] // 2, quarter.shape[0] // 2),
+                             interpolation=cv2.INTER_AREA)
+    want, got = pre(img).astype(int), small(quarter).astype(int)
+    assert got.shape == want.shape
+    assert np.abs(got - want).max() <= 1

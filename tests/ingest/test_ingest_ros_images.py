@@ -8,7 +8,13 @@ import pytest
 from support.datakit import depth_to_mono, scene
 
 from vpa.errors import ConvertError
-from vpa.ingest.ros_images import ENCODINGS, decode_compressed, decode_raw
+from vpa.ingest.ros_images import (
+    ENCODINGS,
+    decode_compressed,
+    decode_jpeg_reduced,
+    decode_raw,
+    jpeg_header,
+)
 
 RGB = scene(1, 8, 6)
 H, W = RGB.shape[:2]
@@ -107,3 +113,30 @@ def test_colour_jpeg_straight_to_rgb_is_the_same_pixels(sampling: str) -> None:
     bgr = cv2.imdecode(jpg, cv2.IMREAD_UNCHANGED)
     np.testing.assert_array_equal(decode_compressed("jpeg", jpg.tobytes()), bgr[:, :, ::-1])
 
+
+
+@pytest.mark.parametrize("channels", [3, 1])
+@pytest.mark.parametrize("factor", [2, 4, 8])
+def test_reduced_jpeg_decode_is_the_block_mean_of_the_full_decode(channels: int,
+                                                                   factor: int) -> None:
+    img = scene(3, 640, 480)
+    src = img[:, :, ::-1] if channels == 3 else img[:, :, 0]
+    ok, jpg = cv2.imencode(".jpg", src, [cv2.IMWRITE_JPEG_QUALITY, 90])
+    assert ok and jpeg_header(jpg) == (480, 640, channels)
+    small = decode_jpeg_reduced(jpg.tobytes(), factor)
+    assert small is not None and small.shape == (480 // factor, 640 // factor, channels)
+    def block_mean(a: np.ndarray) -> np.ndarray:
+        return a.reshape(480 // factor, factor, 640 // factor, factor, channels).mean((1, 3))
+
+    full = block_mean(decode_compressed("jpeg", jpg.tobytes()))
+    truth = block_mean(img if channels == 3 else img[:, :, :1])
+    # as close to the source's block means as the full decode is (the JPEG's own loss; at
+    # 1/2 the colour is not upsampled, which moves sharp coloured edges a little)
+    assert np.abs(small - truth).mean() <= np.abs(full - truth).mean() + 1.0
+    assert np.abs(small - full).mean() < 2.0
+    # sides the factor does not divide, other factors, and other data: decode in full
+    ok, odd = cv2.imencode(".jpg", src[:478, :638])
+    assert decode_jpeg_reduced(odd.tobytes(), 4) is None
+    assert decode_jpeg_reduced(jpg.tobytes(), 3) is None
+    assert decode_jpeg_reduced(cv2.imencode(".png", src)[1].tobytes(), 2) is None
+    assert jpeg_header(b"\xff\xd8\xff") is None

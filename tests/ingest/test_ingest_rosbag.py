@@ -197,6 +197,33 @@ def test_preprocessing_from_the_spec_is_applied(tmp_path: Path) -> None:
     np.testing.assert_array_equal(frames[1], pre(bag.frames[1]))
 
 
+@pytest.mark.parametrize("storage", ["ros1", "mcap"])
+def test_camera_size_jpegs_decode_at_reduced_scale_to_the_same_frames(
+        tmp_path: Path, storage: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    import vpa.ingest.rosbag as rosbag_mod
+
+    bag = make_bag(tmp_path / "a", storage=storage, encoding="compressed-jpeg", frames=3,
+                   width=640, height=480)
+    pre = Preprocess.from_dict({"steps": [{"op": "crop", "x": 80, "y": 0, "width": 480,
+                                           "height": 480}]})
+    spec = ConvertSpec(topics=TopicsSpec(image=IMAGE_TOPIC), preprocess=pre)
+    factors: list[int] = []
+    real = rosbag_mod.decode_jpeg_reduced
+
+    def spy(data: object, factor: int) -> object:
+        factors.append(factor)
+        return real(data, factor)
+
+    monkeypatch.setattr(rosbag_mod, "decode_jpeg_reduced", spy)
+    convert_rosbag([bag.path], spec, tmp_path / "out")
+    assert factors == [4, 4, 4]  # 480 -> 120 in the decoder, then 120 -> 64
+    _, frames = EpisodeReader(list_episodes(tmp_path / "out")[0]).frames()
+    for got, decoded, src in zip(frames, bag.frames, bag.sources, strict=True):
+        full, truth = pre(decoded).astype(int), pre(src).astype(int)
+        assert np.abs(got - full).mean() < 1.5  # the full decode's frame, to a grey level
+        assert np.abs(got - truth).mean() <= np.abs(full - truth).mean() + 0.5
+
+
 def test_converting_twice_skips_existing_episodes_and_never_rewrites(tmp_path: Path) -> None:
     bag = make_bag(tmp_path / "a", storage="ros1", frames=6, actions=True, resets_before=[3])
     spec = spec_for(action=True, reset_topic=RESET_TOPIC)

@@ -70,7 +70,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     rb.add_argument("--max-age-s", type=float, help="largest action age at its frame (s)")
     rb.add_argument("--workers", type=int,
                     help="threads decoding/preprocessing images while the bag is read "
-                         "(default: the cores but one, 1 to 4; 0: none)")
+                         "(default: one per core, at most 4; 0: none)")
     add_ray_argument(rb)
     rb.add_argument("--list-topics", action="store_true",
                     help="print each bag's topics, types, counts and what they can serve as "

@@ -442,6 +442,41 @@ class Preprocess:
             out = out[:, :, :3]
         return np.ascontiguousarray(out)
 
+    def reduced(self, width: int, height: int) -> tuple[int, Preprocess]:
+        """The coarsest scale at which a ``width`` × ``height`` image may enter this pipeline.
+
+        The final area resize box-averages 2×2 while the image is at least twice the target;
+        a JPEG decoder can do the first of those halvings itself (its scaled IDCT). Returns
+        ``(f, pipeline)``: ``f`` in 1, 2, 4, 8, and the pipeline that makes (to within a grey
+        level or two) the same frame from the image at 1/``f`` of its size: the crops scaled
+        by ``f``. ``f`` is 1 unless every step is a crop (its box on multiples of ``f``),
+        ``grayscale`` or ``channel``, and the final resize would halve both sides at least
+        ``log2 f`` times anyway.
+        """
+        w, h = width, height
+        for step in self.steps:
+            if isinstance(step, Crop):
+                if step.x + step.width > w or step.y + step.height > h:
+                    return 1, self  # the full-size pass names the problem
+                w, h = step.width, step.height
+            elif not isinstance(step, (Grayscale, Channel)):
+                return 1, self
+        f = 1
+        while f < 8 and w // f >= 2 * self.size and h // f >= 2 * self.size:
+            f *= 2
+
+        def aligned(f: int) -> bool:
+            boxes = [(s.x, s.y, s.width, s.height) for s in self.steps if isinstance(s, Crop)]
+            return all(v % f == 0 for v in (width, height, *(v for b in boxes for v in b)))
+
+        while f > 1 and not aligned(f):
+            f //= 2
+        if f == 1:
+            return 1, self
+        steps = [Crop(s.x // f, s.y // f, s.width // f, s.height // f) if isinstance(s, Crop)
+                 else s for s in self.steps]
+        return f, Preprocess(steps, self.size)
+
     def out_shape(self, in_shape: tuple[int, ...]) -> tuple[int, int, int]:
         """The output shape for an input of ``in_shape`` (runs the pipeline on zeros)."""
         out = self(np.zeros(in_shape, dtype=np.uint8))

@@ -147,17 +147,60 @@ _IMREAD_RGB = (cv2.IMREAD_COLOR_RGB | cv2.IMREAD_IGNORE_ORIENTATION
 
 def _is_colour_jpeg(buf: np.ndarray) -> bool:
     """A baseline or progressive JPEG of 3 components (its first SOF segment says so)."""
-    if _IMREAD_RGB < 0 or buf.size < 4 or buf[0] != 0xFF or buf[1] != 0xD8:
+    if _IMREAD_RGB < 0:
         return False
-    data = buf.tobytes() if buf.size < 4096 else buf[:65536].tobytes()
+    header = jpeg_header(buf)
+    return header is not None and header[2] == 3
+
+
+def jpeg_header(data: Any) -> tuple[int, int, int] | None:
+    """(height, width, components) of a baseline or progressive JPEG, read from its first SOF
+    segment; None when ``data`` is not such a JPEG."""
+    buf = np.frombuffer(data, dtype=np.uint8) if not isinstance(data, np.ndarray) else data
+    if buf.size < 4 or buf[0] != 0xFF or buf[1] != 0xD8:
+        return None
+    head = buf.tobytes() if buf.size < 4096 else buf[:65536].tobytes()
     pos = 2
-    while pos + 4 <= len(data) and data[pos] == 0xFF:
-        marker = data[pos + 1]
-        length = int.from_bytes(data[pos + 2 : pos + 4], "big")
+    while pos + 4 <= len(head) and head[pos] == 0xFF:
+        marker = head[pos + 1]
+        length = int.from_bytes(head[pos + 2 : pos + 4], "big")
         if marker in (0xC0, 0xC1, 0xC2):  # SOF0/1/2: precision, height, width, components
-            return pos + 9 < len(data) and data[pos + 9] == 3
+            if pos + 9 >= len(head):
+                return None
+            return (int.from_bytes(head[pos + 5 : pos + 7], "big"),
+                    int.from_bytes(head[pos + 7 : pos + 9], "big"), head[pos + 9])
         pos += 2 + length
-    return False
+    return None
+
+
+# libjpeg's scaled IDCT: the picture at 1/2, 1/4 or 1/8 of its size, decoded from the DCT
+# coefficients without the full-size picture (the "reduced" flags, without the BGR bit)
+_REDUCED = {2: cv2.IMREAD_REDUCED_GRAYSCALE_2, 4: cv2.IMREAD_REDUCED_GRAYSCALE_4,
+            8: cv2.IMREAD_REDUCED_GRAYSCALE_8}
+
+
+def decode_jpeg_reduced(data: Any, factor: int) -> np.ndarray | None:
+    """A JPEG decoded at 1/``factor`` of its size (2, 4 or 8), uint8 (H/f, W/f, 3) RGB or
+    (H/f, W/f, 1) mono, by libjpeg's scaled IDCT: each output pixel is the mean of its
+    f × f block to within a grey level or two, at a fraction of a full decode.
+
+    Returns:
+        The pixels, or None when ``data`` is not a JPEG of 1 or 3 components whose sides
+        ``factor`` divides (then decode it in full).
+    """
+    buf = np.frombuffer(data, dtype=np.uint8) if not isinstance(data, np.ndarray) else data
+    header = jpeg_header(buf)
+    if header is None or factor not in _REDUCED or _IMREAD_RGB < 0:
+        return None
+    height, width, components = header
+    if components not in (1, 3) or height % factor or width % factor:
+        return None
+    colour = (cv2.IMREAD_COLOR_RGB | cv2.IMREAD_IGNORE_ORIENTATION) if components == 3 else 0
+    img = cv2.imdecode(buf, _REDUCED[factor] | colour)
+    want = (height // factor, width // factor)
+    if img is None or img.shape[:2] != want:
+        return None
+    return img if img.ndim == 3 else img[:, :, None]
 
 
 def _decode_compressed_depth(fmt: str, buf: np.ndarray, depth_max_m: float) -> np.ndarray:

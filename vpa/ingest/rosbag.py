@@ -65,8 +65,16 @@ from vpa.ingest.convert import (
 )
 from vpa.ingest.convert_spec import ConvertSpec
 from vpa.ingest.mcap_source import McapSource, is_foreign_mcap
-from vpa.ingest.msgtypes import ACTION_TYPES, IMAGE_TYPES, POSE_TYPES, RAW_IMAGE, canonical
-from vpa.ingest.ros_images import decode_image, decode_raw
+from vpa.ingest.msgtypes import (
+    ACTION_TYPES,
+    COMPRESSED_IMAGE_TYPES,
+    IMAGE_TYPES,
+    POSE_TYPES,
+    RAW_IMAGE,
+    canonical,
+)
+from vpa.ingest.preprocess import Preprocess
+from vpa.ingest.ros_images import decode_image, decode_jpeg_reduced, decode_raw, jpeg_header
 from vpa.log.metadata import EpisodeFacts
 
 
@@ -157,12 +165,13 @@ MAX_WORKERS = 4  # a cap, so that a conversion leaves cores to the rest of the m
 
 
 def default_workers(cores: int | None = None) -> int:
-    """Worker threads for a conversion: every core but the reading one, at most
-    :data:`MAX_WORKERS`, at least 1 (``cores``: the cores this process may use)."""
+    """Worker threads for a conversion: one per core, at most :data:`MAX_WORKERS`
+    (``cores``: the cores this process may use). The reading thread mostly waits for the
+    decoded frames, so it needs no core of its own (docs/performance.md, Conversion)."""
     if cores is None:
         cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
             os.cpu_count() or 1)
-    return max(1, min(MAX_WORKERS, cores - 1))
+    return max(1, min(MAX_WORKERS, cores))
 
 
 def expand_bags(bags: Sequence[str | Path]) -> list[Path]:
@@ -353,6 +362,7 @@ class _BagConversion:
         self.index = 0
         self.images_seen = 0
         self.raw_shape: tuple[int, ...] | None = None
+        self.reduced: dict[tuple[int, int], tuple[int, Preprocess]] = {}
         self.reset_pending = False
         self.first_written = len(report.episodes)
 
@@ -498,9 +508,41 @@ class _BagConversion:
 
     def _frame(self, msgtype: str, t: int, raw: Any) -> _Frame:
         """Decode, preprocess and PNG-encode one image (runs in a worker thread)."""
-        img = self._image(msgtype, t, raw, self.spec.topics.image)
-        frame = self._preprocess(img, self.spec.topics.image, t)
+        topic = self.spec.topics.image
+        small = self._reduced_jpeg(msgtype, t, raw) if canonical(msgtype) in \
+            COMPRESSED_IMAGE_TYPES else None
+        if small is not None:
+            shape, img, pipeline = small
+            try:
+                frame = pipeline(img)
+            except ConvertError as exc:
+                raise ConvertError(f"{self.path}: {topic} at {t} ns: {exc}") from exc
+            return shape, frame, encode_png_fast(frame)
+        img = self._image(msgtype, t, raw, topic)
+        frame = self._preprocess(img, topic, t)
         return img.shape, frame, encode_png_fast(frame)
+
+    def _reduced_jpeg(self, msgtype: str, t: int, raw: Any
+                      ) -> tuple[tuple[int, ...], np.ndarray, Preprocess] | None:
+        """A JPEG frame decoded at the coarsest scale the preprocessing allows (its full-size
+        shape, the pixels, the pipeline for them); None when it is decoded in full.
+
+        Decoding is most of a JPEG conversion, and the final resize throws most of the
+        pixels away: libjpeg's scaled IDCT skips that work (see docs/performance.md).
+        """
+        data = self._deserialize(raw, msgtype, self.spec.topics.image, t).data
+        header = jpeg_header(data)
+        if header is None:
+            return None
+        height, width, components = header
+        key = (width, height)
+        if key not in self.reduced:  # one answer per image size (a bag has one)
+            self.reduced[key] = self.spec.preprocess.reduced(width, height)
+        factor, pipeline = self.reduced[key]
+        img = decode_jpeg_reduced(data, factor) if factor > 1 else None
+        if img is None:
+            return None
+        return (height, width, 3 if components == 3 else 1), img, pipeline
 
     def _submit(self, msgtype: str, t: int, raw: Any, index: int) -> None:
         if self.pool is not None:
