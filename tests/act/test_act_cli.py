@@ -40,6 +40,15 @@ def test_act_on_seeded_tasks_and_a_task_file(kit: Kit, tmp_path: Path,
     assert main(["act", "--domain", "two-block", "--task", str(task_file), "--model",
                  f",{kit.inverse}", "--out", str(out)]) == 2
     assert "not two-block tasks" in capsys.readouterr().err
+    # a task whose start is its goal: one line, nothing run
+    solved = sample_task("block-wall", 8).to_dict()
+    solved["goal_state"] = solved["start_state"]
+    task_file.write_text(json.dumps({"tasks": [solved]}))
+    assert main(["act", "--domain", "block-wall", "--task", str(task_file), "--model",
+                 f",{kit.inverse}", "--out", str(tmp_path / "solved")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "the start is already within the goal radius" in err
+    assert str(task_file) in err and not (tmp_path / "solved").exists()
 
 
 def test_act_executes_a_reviewed_plan(kit: Kit, tmp_path: Path,

@@ -102,6 +102,11 @@ def _tasks(args: argparse.Namespace) -> tuple[list[Any], Any]:
         wrong = [t.task_id for t in tasks if t.domain != args.domain]
         if wrong:
             raise SpecError(f"{args.task}: tasks {wrong} are not {args.domain} tasks")
+        for task in tasks:
+            try:
+                require_unsolved(task)
+            except SpecError as exc:
+                raise SpecError(f"{args.task}: {exc}") from exc
         return tasks, None
     params = parse_params(args.env_param, "--env-param")
     return [sample_task(args.domain, s, params) for s in parse_seeds(args.seed)], None
