@@ -13,31 +13,81 @@ STORE = get_typestore(Stores.ROS2_HUMBLE)
 T = STORE.types
 
 
-def _joint_state(pos: list[float], vel: list[float]) -> object:
+def _joint_state(pos: list[float], vel: list[float], names: tuple[str, ...] = ("a", "b"),
+                 effort: list[float] | None = None) -> object:
     stamp = T["builtin_interfaces/msg/Time"](sec=1, nanosec=2)
     return T["sensor_msgs/msg/JointState"](
-        header=T["std_msgs/msg/Header"](stamp=stamp, frame_id="base"), name=["a", "b"],
-        position=np.array(pos), velocity=np.array(vel), effort=np.zeros(0))
+        header=T["std_msgs/msg/Header"](stamp=stamp, frame_id="base"), name=list(names),
+        position=np.array(pos, float), velocity=np.array(vel, float),
+        effort=np.array(effort or [], float))
+
+
+def _array(values: list[float]) -> object:
+    layout = T["std_msgs/msg/MultiArrayLayout"](dim=[], data_offset=0)
+    return T["std_msgs/msg/Float64MultiArray"](layout=layout, data=np.array(values, float))
+
+
+def _twist(lx: float, az: float) -> object:
+    v3 = T["geometry_msgs/msg/Vector3"]
+    return T["geometry_msgs/msg/Twist"](linear=v3(x=lx, y=0.0, z=0.0), angular=v3(x=0.0, y=0.0,
+                                                                                  z=az))
 
 
 def test_later_messages_read_like_the_first() -> None:
-    fields = NumericFields("/joints")
-    first = fields(_joint_state([1, 2], [3, 4]))
-    assert fields.names == ("position[0]", "position[1]", "velocity[0]", "velocity[1]")
-    np.testing.assert_array_equal(first, [1, 2, 3, 4])
+    fields = NumericFields("/cmd")
+    first = fields(_array([1, 2, 3]))
+    assert fields.names == ("data[0]", "data[1]", "data[2]")
+    np.testing.assert_array_equal(first, [1, 2, 3])
     for k in range(5):
-        msg = _joint_state([k, -k], [2 * k, 0.5])
+        msg = _array([k, -k, 0.5])
         np.testing.assert_array_equal(fields(msg), [v for _, v in flatten(msg)])
     with pytest.raises(ConvertError, match="variable-length actions are not supported"):
-        fields(_joint_state([1, 2, 3], [1, 2, 3]))
+        fields(_array([1, 2, 3, 4]))
 
 
 def test_selected_fields_keep_their_order() -> None:
-    fields = NumericFields("/joints", ["velocity", "position[0]"])
-    np.testing.assert_array_equal(fields(_joint_state([1, 2], [3, 4])), [3, 4, 1])
-    np.testing.assert_array_equal(fields(_joint_state([5, 6], [7, 8])), [7, 8, 5])
-    with pytest.raises(ConvertError, match=r"field 'effort\[0\]' is not a numeric field"):
-        NumericFields("/joints", ["effort[0]"])(_joint_state([1, 2], [3, 4]))
+    fields = NumericFields("/cmd", ["angular", "linear.x"])
+    np.testing.assert_array_equal(fields(_twist(1, 2)), [0, 0, 2, 1])
+    np.testing.assert_array_equal(fields(_twist(5, 6)), [0, 0, 6, 5])
+    assert fields.names == ("angular.x", "angular.y", "angular.z", "linear.x")
+    with pytest.raises(ConvertError, match=r"field 'twist' is not a numeric field"):
+        NumericFields("/cmd", ["twist"])(_twist(1, 2))
+
+
+def test_joint_states_are_read_by_joint_name_in_any_order() -> None:
+    fields = NumericFields("/joint_states")
+    np.testing.assert_array_equal(fields(_joint_state([1, 2], [3, 4])), [1, 2, 3, 4])
+    assert fields.names == ("position.a", "position.b", "velocity.a", "velocity.b")
+    # the driver lists its joints the other way round: the values follow the names
+    np.testing.assert_array_equal(fields(_joint_state([2, 1], [4, 3], ("b", "a"))),
+                                  [1, 2, 3, 4])
+    # more joints or arrays than the first message: the first one's are kept
+    np.testing.assert_array_equal(
+        fields(_joint_state([5, 6, 7], [8, 9, 10], ("a", "b", "c"), [0, 0, 0])), [5, 6, 8, 9])
+    # fewer: with no selection that is one line naming the fix
+    with pytest.raises(ConvertError, match=r"/joint_states: a JointState message has "
+                       r"\[position.c, velocity.c\] but the first had \[position.a, .*"
+                       r"action_fields \(e.g. 'position.a'\)"):
+        fields(_joint_state([1], [2], ("c",)))
+    with pytest.raises(ConvertError, match="3 position value"):
+        NumericFields("/j")(_joint_state([1, 2, 3], [1, 2]))
+    with pytest.raises(ConvertError, match=r"names joint\(s\) \['a'\] twice"):
+        NumericFields("/j")(_joint_state([1, 2], [1, 2], ("a", "a")))
+
+
+def test_selected_joints_skip_the_messages_without_them() -> None:
+    # an arm and a gripper publish on one topic: select the arm's joints
+    fields = NumericFields("/joint_states", ["position.a", "velocity.b"])
+    assert fields(_joint_state([9], [9], ("grip",))) is None  # before any arm message
+    np.testing.assert_array_equal(fields(_joint_state([1, 2], [3, 4])), [1, 4])
+    assert fields(_joint_state([9], [9], ("grip",))) is None
+    np.testing.assert_array_equal(fields(_joint_state([2, 1], [4, 3], ("b", "a"))), [1, 4])
+    assert fields.skipped == 2 and fields.unmatched() == ""
+    typo = NumericFields("/joint_states", ["position.shoulder"])
+    assert typo(_joint_state([1, 2], [3, 4])) is None
+    assert typo.unmatched() == ("/joint_states: none of its 1 JointState message(s) has every "
+                                "field of ['position.shoulder']; the first had [position.a, "
+                                "position.b, velocity.a, velocity.b]")
 
 
 def test_has_numbers_from_type_definitions() -> None:

@@ -121,7 +121,7 @@ _NAMES = {
     "float64": ("data[0]", "data[1]"),
     "twist": tuple(f"{a}.{c}" for a in ("linear", "angular") for c in "xyz"),
     "twist_stamped": tuple(f"twist.{a}.{c}" for a in ("linear", "angular") for c in "xyz"),
-    "joint_state": ("position[0]", "position[1]", "velocity[0]", "velocity[1]"),
+    "joint_state": ("position.shoulder", "position.elbow", "velocity.shoulder", "velocity.elbow"),
     "point": ("x", "y", "z"),
     "pose_stamped": tuple(f"delta.pose.{p}.{c}" for p, cs in (("position", "xyz"),
                                                                ("orientation", "xyzw"))
@@ -161,9 +161,63 @@ def test_every_action_type_in_every_bag_kind_value_by_value(tmp_path: Path, stor
     _frames_match(ep, bag.frames)
 
 
+@pytest.mark.parametrize("storage", ["ros1", "mcap"])
+def test_joint_states_in_shuffled_order_and_from_two_publishers(
+        tmp_path: Path, storage: str, capsys: pytest.CaptureFixture[str]) -> None:
+    """An arm driver that lists its joints in a different order each time, and a gripper that
+    publishes its own JointState on the same topic: values follow the joint names, and the
+    gripper's messages are left out once the arm's joints are selected."""
+    from support.datakit import T0_NS, _header, expected_image, image_msg
+
+    bag_path = tmp_path / ("bag.bag" if storage == "ros1" else "bag")
+    w = _AnyWriter(bag_path, storage)
+    JointState = w.store.types["sensor_msgs/msg/JointState"]
+    want = []
+    for i in range(4):
+        t = T0_NS + i * PERIOD_NS
+        src, _ = expected_image(i, "rgb8", SIDE, SIDE)
+        msgtype, msg = image_msg(w.store, w.ros1, src, "rgb8", t, i)
+        w.write(IMAGE_TOPIC, msgtype, msg, t)
+        if i == 3:
+            break
+        arm = {"shoulder": 0.1 * i, "elbow": -0.2 * i}
+        order = ["shoulder", "elbow"] if i % 2 == 0 else ["elbow", "shoulder"]
+        w.write("/joint_states", "sensor_msgs/msg/JointState", JointState(
+            header=_header(w.store, w.ros1, t + 10_000_000, i), name=order,
+            position=np.array([arm[n] for n in order]), velocity=np.zeros(0),
+            effort=np.zeros(0)), t + 10_000_000)
+        w.write("/joint_states", "sensor_msgs/msg/JointState", JointState(
+            header=_header(w.store, w.ros1, t + 20_000_000, i), name=["gripper"],
+            position=np.array([0.04]), velocity=np.zeros(0), effort=np.zeros(0)),
+            t + 20_000_000)
+        want.append([arm["shoulder"], arm["elbow"]])
+    w.close()
+    listing = {t.topic: t for t in list_topics(bag_path)}
+    assert listing["/joint_states"].role == "action"
+    assert listing["/joint_states"].detail == "fields position.shoulder, position.elbow"
+    args = ["convert", "rosbag", str(bag_path), "--image-topic", IMAGE_TOPIC,
+            "--action-topic", "/joint_states"]
+    out = tmp_path / "out"
+    assert main([*args, "--out", str(out)]) == 2  # the gripper's message differs: one line
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "pick the joints to keep with [topics] action_fields" in err
+    assert main([*args, "--action-fields", "position.shoulder,position.elbow",
+                 "--out", str(out)]) == 0
+    (ep,) = _episodes(out)
+    assert ep.facts.action_names == ("position.shoulder", "position.elbow")
+    np.testing.assert_allclose(ep.actions()[1], want)
+    assert ep.facts.extra["sync"]["actions_received"] == 3  # the arm's messages only
+    capsys.readouterr()
+    assert main([*args, "--action-fields", "position.wrist", "--out", str(tmp_path / "o2")]) == 2
+    err = capsys.readouterr().err
+    assert "none of its 6 JointState message(s) has every field of ['position.wrist']" in err
+
+
 @pytest.mark.parametrize(("action_type", "fields", "names", "columns"), [
-    ("joint_state", "position", ("position[0]", "position[1]"), [0, 1]),
-    ("joint_state", "velocity", ("velocity[0]", "velocity[1]"), [2, 3]),
+    ("joint_state", "position", ("position.shoulder", "position.elbow"), [0, 1]),
+    ("joint_state", "velocity", ("velocity.shoulder", "velocity.elbow"), [2, 3]),
+    ("joint_state", "velocity.elbow,position.shoulder", ("velocity.elbow", "position.shoulder"),
+     [3, 0]),
     ("twist_stamped", "twist.linear.x,twist.angular.z", ("twist.linear.x", "twist.angular.z"),
      [0, 5]),
 ])

@@ -103,7 +103,8 @@ def test_turtlesim_shows_its_action_topics(tmp_path: Path, capsys: pytest.Captur
     for turtle in ("turtle1", "turtle2"):
         assert f"/{turtle}/cmd_vel  geometry_msgs/msg/Twist  " in out
         line = next(x for x in out.splitlines() if f"/{turtle}/cmd_vel " in x)
-        assert line.endswith("  action")
+        assert line.endswith("  action (fields linear.x, linear.y, linear.z, angular.x, "
+                             "angular.y, angular.z)")
     code, _, err = _convert(capsys, str(bag), "--action-topic", "/turtle1/cmd_vel", "--out",
                             str(tmp_path / "out"))
     assert code == 2 and err.count("\n") == 1 and "no image topic" in err

@@ -3,9 +3,11 @@
 ``geometry_msgs/Twist`` → ``linear.x, linear.y, linear.z, angular.x, angular.y, angular.z``;
 ``std_msgs/Float32MultiArray`` → ``data[0], data[1], ...``. Headers, multi-array layouts and
 time stamps are bookkeeping, not values, and are left out; strings are left out.
-``sensor_msgs/JointState`` → ``position[0], ..., velocity[0], ..., effort[0], ...`` (the
-arrays a message fills). :func:`delta` turns two such vectors of a pose stream into the change
-between them; :func:`has_numbers` tells from a type definition whether a type has numbers.
+``sensor_msgs/JointState`` → ``position.<joint>, ..., velocity.<joint>, ..., effort.<joint>``
+(the arrays a message fills, by joint name: a driver may list its joints in another order from
+one message to the next, or publish a subset, as a gripper beside an arm does). :func:`delta`
+turns two such vectors of a pose stream into the change between them; :func:`has_numbers`
+tells from a type definition whether a type has numbers.
 """
 
 from __future__ import annotations
@@ -20,6 +22,34 @@ from vpa.errors import ConvertError
 
 SKIPPED_TYPES = ("std_msgs/msg/Header", "std_msgs/msg/MultiArrayLayout",
                  "builtin_interfaces/msg/Time", "builtin_interfaces/msg/Duration")
+JOINT_STATE_TYPES = ("sensor_msgs/msg/JointState", "sensor_msgs/JointState")
+JOINT_ARRAYS = ("position", "velocity", "effort")
+
+
+def joint_values(msg: Any, topic: str = "") -> dict[str, float]:
+    """``{"position.<joint>": value, ...}`` of a ``sensor_msgs/JointState`` message, for each
+    of ``position``, ``velocity``, ``effort`` that it fills (an empty array is left out).
+
+    Raises:
+        ConvertError: a filled array's length differs from the number of names, or a joint
+            name repeats.
+    """
+    names = [str(n) for n in msg.name]
+    if len(set(names)) != len(names):
+        twice = sorted({n for n in names if names.count(n) > 1})
+        raise ConvertError(f"{topic}: a JointState message names joint(s) {twice} twice; "
+                           "its values cannot be told apart")
+    out: dict[str, float] = {}
+    for kind in JOINT_ARRAYS:
+        values = np.asarray(getattr(msg, kind), dtype=np.float64).ravel()
+        if not values.size:
+            continue
+        if values.size != len(names):
+            raise ConvertError(f"{topic}: a JointState message has {values.size} {kind} "
+                               f"value(s) for {len(names)} joint name(s); the message is "
+                               "malformed")
+        out.update((f"{kind}.{n}", float(v)) for n, v in zip(names, values, strict=True))
+    return out
 
 
 def flatten(msg: Any, prefix: str = "") -> list[tuple[str, float]]:
@@ -65,14 +95,22 @@ class NumericFields:
         self._all: tuple[str, ...] = ()
         self._plan: list[tuple[tuple[str, ...], int]] | None = None
         self._planned = False
+        self._joints: bool | None = None  # a JointState topic: values by joint name
+        self.skipped = 0  # JointState messages without every selected joint (left out)
+        self.seen: tuple[str, ...] = ()  # the fields of the first message (for messages)
 
-    def __call__(self, msg: Any) -> np.ndarray:
-        """The vector (float64) of one message.
+    def __call__(self, msg: Any) -> np.ndarray | None:
+        """The vector (float64) of one message; None for a ``JointState`` message that lacks
+        a selected joint (counted in ``skipped``; with no selection that is an error).
 
         Raises:
             ConvertError: the message has no numbers, a selected path matches nothing, or
                 its fields differ from the first message's.
         """
+        if self._joints is None:
+            self._joints = getattr(msg, "__msgtype__", "") in JOINT_STATE_TYPES
+        if self._joints:
+            return self._joint_vector(msg)
         if self._plan is not None:
             fast = self._read_plan(msg, self._plan)
             if fast is not None:
@@ -92,6 +130,35 @@ class NumericFields:
         if not self._planned:
             self._plan, self._planned = _plan(msg), True
         return values
+
+    def _joint_vector(self, msg: Any) -> np.ndarray | None:
+        named = joint_values(msg, self.topic)
+        if not self.seen:
+            self.seen = tuple(named)
+        if self._index is None:
+            if self.select and not all(any(n == s or n.startswith(s + ".") for n in named)
+                                       for s in self.select):
+                self.skipped += 1  # bind to the first message that has every selected joint
+                return None
+            self._bind(tuple(named), "sensor_msgs/msg/JointState")
+        missing = [n for n in self.names if n not in named]
+        if missing:
+            if self.select:
+                self.skipped += 1
+                return None
+            raise ConvertError(
+                f"{self.topic}: a JointState message has {_some(tuple(named))} but the first had "
+                f"{_some(self.names)}; pick the joints to keep with [topics] action_fields "
+                f"(e.g. {self.names[0]!r}), and messages without them are left out")
+        return np.array([named[n] for n in self.names], dtype=np.float64)
+
+    def unmatched(self) -> str:
+        """Why no message was used ('' when one was, or none came): a selection that no
+        ``JointState`` message satisfies."""
+        if self._index is not None or not self.skipped:
+            return ""
+        return (f"{self.topic}: none of its {self.skipped} JointState message(s) has every "
+                f"field of {list(self.select)}; the first had {_some(self.seen)}")
 
     def _read_plan(self, msg: Any, plan: list[tuple[tuple[str, ...], int]]
                    ) -> np.ndarray | None:
@@ -132,6 +199,11 @@ class NumericFields:
         self._all = names
         self._index = index
         self.names = tuple(names[i] for i in index)
+
+
+def _some(names: Sequence[str], n: int = 6) -> str:
+    shown = ", ".join(list(names)[:n])
+    return f"[{shown}{', ...' if len(names) > n else ''}]"
 
 
 def _plan(msg: Any) -> list[tuple[tuple[str, ...], int]] | None:

@@ -244,6 +244,8 @@ def list_topics(bag: str | Path) -> list[TopicListing]:
                 role = "numbers"
             else:
                 role = ""
+            if role in ("action", "numbers") and info.msgcount:
+                detail = _first_fields(path, reader, name, msgtype)
             out.append(TopicListing(name, msgtype, info.msgcount, role, detail))
     return out
 
@@ -259,6 +261,24 @@ def _first_image(path: Path, reader: Any, topic: str, msgtype: str) -> str:
             return f"{img.shape[1]}x{img.shape[0]} {how}".strip()
     except ConvertError as exc:
         return f"does not decode: {exc}"
+    except _READ_ERRORS as exc:
+        return f"does not read: {type(exc).__name__}: {exc}"
+    return ""
+
+
+def _first_fields(path: Path, reader: Any, topic: str, msgtype: str) -> str:
+    """The numeric fields of a topic's first message, as ``--action-fields`` names them (a few,
+    then how many), or why it does not read."""
+    conns = [c for c in reader.connections if c.topic == topic]
+    try:
+        for _, _, raw in reader.messages(connections=conns):
+            fields = NumericFields(topic)
+            fields(reader.deserialize(raw, _typestore_name(reader, msgtype)))
+            names = fields.names
+            more = f", ... ({len(names)} in all)" if len(names) > 6 else ""
+            return "fields " + ", ".join(names[:6]) + more
+    except ConvertError as exc:
+        return f"does not read: {exc}"
     except _READ_ERRORS as exc:
         return f"does not read: {type(exc).__name__}: {exc}"
     return ""
@@ -461,12 +481,14 @@ class _BagConversion:
             self._on_image(msgtype, t, raw)
         elif topic == spec.topics.action and self.actions is not None:
             values = self.actions(self._deserialize(raw, msgtype, topic, t))
-            self.latest_action = _Latest(t, values, self.latest_action.serial + 1)
-            if self.buf is not None:
-                self.sync.received += 1
+            if values is not None:  # None: a JointState message without the selected joints
+                self.latest_action = _Latest(t, values, self.latest_action.serial + 1)
+                if self.buf is not None:
+                    self.sync.received += 1
         elif topic == spec.topics.state and self.states is not None:
             values = self.states(self._deserialize(raw, msgtype, topic, t))
-            self.latest_state = _Latest(t, values, self.latest_state.serial + 1)
+            if values is not None:
+                self.latest_state = _Latest(t, values, self.latest_state.serial + 1)
         elif topic == spec.topics.context:
             img = self._image(msgtype, t, raw, topic)
             self.latest_context = (t, self._preprocess(img, topic, t))
@@ -662,6 +684,10 @@ class _BagConversion:
             sync = {"frames": self.sync.frames}
         elif not buf.actions:
             s = self.sync
+            why = self.actions.unmatched() if self.actions is not None else ""
+            if why:
+                raise ConvertError(f"{self.path}: episode {self.index} would be labelled "
+                                   f"without a single action: {why}; fix --action-fields")
             raise ConvertError(
                 f"{self.path}: episode {self.index} ({len(buf)} frames, bag time "
                 f"{buf.times_ns[0]}..{buf.times_ns[-1]} ns) would be labelled without a single "
