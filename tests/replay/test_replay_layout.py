@@ -68,6 +68,21 @@ def test_the_opening_view_is_one_task_its_methods_side_by_side(tmp_path: Path,
     assert all(c.endswith("/plan/track/waypoint") for c in plots["tracked waypoint (index)"])
 
 
+def test_a_tasks_methods_come_in_the_reports_order_not_the_files(tmp_path: Path,
+                                                                  rrd_out: Path) -> None:
+    folder = tmp_path / "runs"
+    folder.mkdir()
+    for k, method in enumerate(METHODS):  # file names in another order than the labels
+        write_execution(folder, f"block-wall-000-{k}", steps=4, replan_at=(0,), waypoints=3,
+                        seed=0, task="block-wall-000", method=method, done=True)
+    replay(ReplayConfig(paths=(folder,), save=rrd_out))
+    rrd = read_rrd(rrd_out)
+    (task,) = rrd.tree[rrd.root].contents
+    tabs = [rrd.tree[c].name for c in rrd.tree[task].contents]
+    assert tabs[1:] == sorted(METHODS) == ["inverse-only", "vpa", "vpa+final", "vpa+graph",
+                                           "vpa+graph+final", "vpa:hand"]
+
+
 def test_names_are_short(tmp_path: Path, rrd_out: Path) -> None:
     ids = _suite(tmp_path / "runs", tasks=2)
     result = replay(ReplayConfig(paths=(tmp_path / "runs",), save=rrd_out))

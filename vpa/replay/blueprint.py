@@ -228,11 +228,13 @@ def compare_tab(executions: Sequence[EpisodeSummary]) -> rrb.Container:
 
 
 def task_groups(executions: Sequence[EpisodeSummary]) -> list[list[EpisodeSummary]]:
-    """Executions by task, tasks in order of first appearance (no task: one group each)."""
+    """Executions by task, tasks in order of first appearance (no task: one group each), each
+    task's methods by label: the order of the report's rows (``inverse-only``, ``vpa``,
+    ``vpa+final``, ``vpa+graph``, ...), not the order of their episode files."""
     groups: dict[str, list[EpisodeSummary]] = {}
     for ep in executions:
         groups.setdefault(ep.task or f"\0{ep.root}", []).append(ep)
-    return list(groups.values())
+    return [sorted(g, key=lambda ep: (ep.label or "", ep.episode_id)) for g in groups.values()]
 
 
 def _task_tab(group: Sequence[EpisodeSummary], focus: Focus | None) -> rrb.Container:
