@@ -240,3 +240,20 @@ def test_cli_build(dataset: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert json.loads((dataset / "index" / "provenance.json").read_text())["config"]["seed"] == 3
     assert main(["build", str(dataset / "missing")]) == 2
     assert "not a dataset folder" in capsys.readouterr().err
+
+
+def test_cli_build_takes_the_dotted_set_and_refuses_bad_values(
+        dataset: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["build", str(dataset), "--set", "val_fraction=0.5", "--set", "seed=4"]) == 0
+    config = json.loads((dataset / "index" / "provenance.json").read_text())["config"]
+    assert config == {"seed": 4, "val_fraction": 0.5}
+    capsys.readouterr()
+    for args, match in ((["--set", "val_fraction=1.5"], "val_fraction"),
+                        (["--val-fraction", "nan"], "val_fraction"),
+                        (["--set", "split=2"], "seed, val_fraction")):
+        assert main(["build", str(dataset), *args]) == 2, args
+        err = capsys.readouterr().err
+        assert err.startswith("vpa build: error: ") and err.count("\n") == 1, err
+        assert match in err, err
+    # nothing was rebuilt by the refused calls
+    assert json.loads((dataset / "index" / "provenance.json").read_text())["config"] == config

@@ -10,6 +10,8 @@ import sys
 
 from tqdm import tqdm
 
+from vpa.cli._options import add_flags, add_set, flag_values
+from vpa.data.config import BuildConfig
 from vpa.log.dataset import list_episodes
 
 NAME = "build"
@@ -20,9 +22,8 @@ HELP = ("Build the dataset index (episodes + transitions tables, frame cache, st
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("dataset", help="dataset folder of episode files, or a URI "
                                         "(s3://bucket/prefix: indexed in a local cache)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the train/val split")
-    parser.add_argument("--val-fraction", type=float, default=0.1,
-                        help="fraction of each stream's episodes held out (default 0.1)")
+    add_flags(parser, BuildConfig, ("seed", "val_fraction"))
+    add_set(parser, "val_fraction=0.2")
     parser.add_argument("--full", action="store_true", help="ignore the previous index")
     parser.add_argument("--json", action="store_true", help="print the report as JSON")
 
@@ -30,10 +31,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Exit 0 when every episode was indexed, 1 when some were refused (named, one line
     each; the others are indexed), 2 when nothing was indexed."""
-    from vpa.data.build import BuildConfig, build_index  # pyarrow: only when building
+    from vpa.data.build import build_index  # pyarrow: only when building
     from vpa.log.remote import dataset_folder
 
-    cfg = BuildConfig(seed=args.seed, val_fraction=args.val_fraction)
+    cfg = BuildConfig().replace(**flag_values(args, BuildConfig)).override(args.set)
     folder = dataset_folder(args.dataset)
     total = len(list_episodes(folder))
     with tqdm(total=total, unit="episode", disable=None, file=sys.stderr, leave=False) as bar:

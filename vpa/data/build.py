@@ -29,6 +29,7 @@ import pyarrow.parquet as pq
 
 from vpa import __version__
 from vpa.constants import INDEX_DIR
+from vpa.data.config import BuildConfig
 from vpa.data.frames import EpisodeArrays, read_episode
 from vpa.data.index import (
     CONTEXT_FILE,
@@ -48,24 +49,6 @@ from vpa.log.container import fsync_dir
 from vpa.log.dataset import list_episodes
 
 Progress = Callable[[int], None]
-
-
-@dataclass(frozen=True)
-class BuildConfig:
-    """How an index is built.
-
-    Attributes:
-        seed: seed of the train/val split.
-        val_fraction: fraction of each stream's episodes in ``val`` (at least one when a
-            stream has two or more episodes and the fraction is > 0).
-    """
-
-    seed: int = 0
-    val_fraction: float = 0.1
-
-    def __post_init__(self) -> None:
-        if not 0.0 <= self.val_fraction < 1.0:
-            raise DatasetError(f"val_fraction {self.val_fraction} must be in [0, 1)")
 
 
 @dataclass
