@@ -52,8 +52,9 @@ def test_record_into_a_bucket_then_build_train_and_replay(s3_bucket: Any,
     for eid in ids:
         assert content(tmp_path / "got" / f"{eid}.mcap") == content(
             tmp_path / "local" / f"{eid}.mcap")
-    # a rerun adds after the bucket's episodes, and with a pool of workers
-    more = record(spec.with_overrides(episodes=2), uri, progress=False, workers=2)
+    # a rerun finds every episode there; --add records after them, here with a pool
+    assert record(spec, uri, progress=False).episode_ids == ()
+    more = record(spec.with_overrides(episodes=2), uri, progress=False, workers=2, add=True)
     assert more.episode_ids == ("block-wall-labelled-s2-e00004", "block-wall-labelled-s2-e00005")
     assert len(s3_bucket.keys("bw")) == 6
     # publishing never overwrites
@@ -106,10 +107,13 @@ def test_a_killed_recording_leaves_only_complete_episodes(s3_bucket: Any,
     names = _complete(s3_bucket, "killed", tmp_path / "got")
     assert 1 <= len(names) < 6 and all(n.endswith(".mcap") for n in names)
     assert list(cache.glob("*/*.partial")), "the episode in progress stays local"
-    # a rerun adds the missing count after everything there (as locally)
-    again = record(parse_spec(spec_path.read_text(), name="slow").with_overrides(episodes=1),
-                   uri, progress=False)
-    assert again.episodes == 1 and len(s3_bucket.keys("killed")) == len(names) + 1
+    # a rerun finishes the missing episodes (as locally): the index held by the killed run's
+    # partial is skipped and named (`vpa recover` publishes it), the others are recorded
+    again = record(parse_spec(spec_path.read_text(), name="slow"), uri, progress=False)
+    held = len(again.skipped_partials)
+    assert again.present == len(names) and held <= 1
+    assert again.episodes == 6 - len(names) - held
+    assert len(_complete(s3_bucket, "killed", tmp_path / "again")) == 6 - held
 
 
 def test_convert_bags_into_a_bucket(s3_bucket: Any, tmp_path: Path,
