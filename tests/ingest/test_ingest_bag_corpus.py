@@ -211,6 +211,16 @@ def test_joint_states_in_shuffled_order_and_from_two_publishers(
     assert main([*args, "--action-fields", "position.wrist", "--out", str(tmp_path / "o2")]) == 2
     err = capsys.readouterr().err
     assert "none of its 6 JointState message(s) has every field of ['position.wrist']" in err
+    # the same selection rule for a state topic (from a spec: --state-topic has no fields flag)
+    spec = ConvertSpec(topics=TopicsSpec(image=IMAGE_TOPIC, state="/joint_states",
+                                         state_fields=("position.elbow",)))
+    convert_rosbag([bag_path], spec, tmp_path / "o3")
+    (ep,) = _episodes(tmp_path / "o3")
+    assert ep.facts.state_names == ("position.elbow",)
+    bad = ConvertSpec(topics=TopicsSpec(image=IMAGE_TOPIC, state="/joint_states",
+                                        state_fields=("position.wrist",)))
+    with pytest.raises(ConvertError, match=r"would have no state: /joint_states: none of its"):
+        convert_rosbag([bag_path], bad, tmp_path / "o4")
 
 
 @pytest.mark.parametrize(("action_type", "fields", "names", "columns"), [

@@ -695,6 +695,10 @@ class _BagConversion:
                 f"{s.received} {spec.topics.action} message(s) during it, max age "
                 f"{spec.sync.max_age_s} s; raise [sync] max_age_s (--max-age-s), or check "
                 "--action-topic")
+        why = self.states.unmatched() if self.states is not None else ""
+        if why:
+            raise ConvertError(f"{self.path}: episode {self.index} would have no state: {why}; "
+                               "fix [topics] state_fields in the spec")
         assert buf.shape is not None  # a buffer has at least one frame
         facts = EpisodeFacts(
             episode_id=eid, stream=spec.stream, domain=spec.domain,
