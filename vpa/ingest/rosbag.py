@@ -64,6 +64,7 @@ from vpa.ingest.convert import (
     publish,
 )
 from vpa.ingest.convert_spec import ConvertSpec
+from vpa.ingest.mcap_bag import McapBagError, indexed_messages, mcap_file
 from vpa.ingest.mcap_source import McapSource, is_foreign_mcap
 from vpa.ingest.msgtypes import (
     ACTION_TYPES,
@@ -90,7 +91,8 @@ def _sqlite_errors() -> tuple[type[BaseException], ...]:
 
 
 _READ_ERRORS: tuple[type[BaseException], ...] = (
-    AnyReaderError, Reader1Error, Reader2Error, SerdeError, McapError, *_sqlite_errors(),
+    AnyReaderError, Reader1Error, Reader2Error, SerdeError, McapError, McapBagError,
+    *_sqlite_errors(),
     struct.error,
     EOFError, OSError, ValueError, KeyError, IndexError, UnicodeDecodeError, RuntimeError)
 _OPEN_ERRORS: tuple[type[BaseException], ...] = (*_READ_ERRORS, FileNotFoundError)
@@ -409,7 +411,11 @@ class _BagConversion:
                     self.pool.shutdown(wait=True, cancel_futures=True)
 
     def _messages(self, reader: AnyReader, conns: list[Any]) -> Iterator[tuple[Any, int, Any]]:
-        it = reader.messages(connections=conns)
+        fast = None
+        if reader.is2 and not self.foreign:  # a ROS 2 MCAP bag: views of a memory map
+            file = mcap_file(self.path)
+            fast = indexed_messages(file, conns) if file is not None else None
+        it = fast if fast is not None else reader.messages(connections=conns)
         n = 0
         while True:
             try:
