@@ -64,7 +64,7 @@ from vpa.ingest.convert import (
     publish,
 )
 from vpa.ingest.convert_spec import ConvertSpec
-from vpa.ingest.mcap_bag import McapBagError, indexed_messages, mcap_file
+from vpa.ingest.mapped import MappedBagError, mcap_file, mcap_messages, ros1_messages
 from vpa.ingest.mcap_source import McapSource, is_foreign_mcap
 from vpa.ingest.msgtypes import (
     ACTION_TYPES,
@@ -91,7 +91,7 @@ def _sqlite_errors() -> tuple[type[BaseException], ...]:
 
 
 _READ_ERRORS: tuple[type[BaseException], ...] = (
-    AnyReaderError, Reader1Error, Reader2Error, SerdeError, McapError, McapBagError,
+    AnyReaderError, Reader1Error, Reader2Error, SerdeError, McapError, MappedBagError,
     *_sqlite_errors(),
     struct.error,
     EOFError, OSError, ValueError, KeyError, IndexError, UnicodeDecodeError, RuntimeError)
@@ -411,10 +411,12 @@ class _BagConversion:
                     self.pool.shutdown(wait=True, cancel_futures=True)
 
     def _messages(self, reader: AnyReader, conns: list[Any]) -> Iterator[tuple[Any, int, Any]]:
-        fast = None
-        if reader.is2 and not self.foreign:  # a ROS 2 MCAP bag: views of a memory map
+        fast = None  # views of a memory map where the bag allows (vpa/ingest/mapped.py)
+        if not reader.is2:
+            fast = ros1_messages(reader, conns)
+        elif not self.foreign:
             file = mcap_file(self.path)
-            fast = indexed_messages(file, conns) if file is not None else None
+            fast = mcap_messages(file, conns) if file is not None else None
         it = fast if fast is not None else reader.messages(connections=conns)
         n = 0
         while True:

@@ -16,7 +16,7 @@ from support.datakit import ACTION_TOPIC, IMAGE_TOPIC, RESET_TOPIC, make_bag
 import vpa.ingest.rosbag as rosbag_mod
 from vpa.errors import ConvertError
 from vpa.ingest.convert_spec import ConvertSpec, EpisodesSpec, TopicsSpec
-from vpa.ingest.mcap_bag import indexed_messages, mcap_file
+from vpa.ingest.mapped import mcap_file, mcap_messages, ros1_messages
 from vpa.ingest.rosbag import convert_rosbag
 from vpa.log import EpisodeReader
 from vpa.log.dataset import list_episodes
@@ -33,7 +33,7 @@ def _fast_order(path: Path) -> list[tuple[str, int, bytes]]:
     with AnyReader([path], default_typestore=STORE) as r:
         file = mcap_file(path)
         assert file is not None
-        stream = indexed_messages(file, r.connections)
+        stream = mcap_messages(file, r.connections)
         assert stream is not None
         return [(c.topic, t, bytes(raw)) for c, t, raw in stream]
 
@@ -64,6 +64,14 @@ def _write_mcap(path: Path, compression: CompressionType, times: list[tuple[str,
                                          CompressionType.LZ4])
 def test_messages_in_rosbags_order_through_ties_disorder_and_overlapping_chunks(
         tmp_path: Path, compression: CompressionType) -> None:
+    times = _times()
+    path = _write_mcap(tmp_path / "x.mcap", compression, times)
+    fast = _fast_order(path)
+    assert len(fast) == len(times)
+    assert fast == _rosbags_order(path)
+
+
+def _times() -> list[tuple[str, int]]:
     rng = np.random.default_rng(0)
     times = []
     for i in range(120):  # mostly rising, with repeats and messages out of order
@@ -71,13 +79,43 @@ def test_messages_in_rosbags_order_through_ties_disorder_and_overlapping_chunks(
         times.append(("/a" if i % 3 else "/b", t))
         if i % 7 == 0:
             times.append(("/b" if i % 3 else "/a", t))  # a tie across topics
-    path = _write_mcap(tmp_path / "x.mcap", compression, times)
-    fast = _fast_order(path)
-    assert len(fast) == len(times)
-    assert fast == _rosbags_order(path)
+    return times
 
 
-@pytest.mark.parametrize("storage", ["mcap", "mcap-file"])
+@pytest.mark.parametrize("compression", ["none", "bz2", "lz4"])
+def test_ros1_messages_in_rosbags_order(tmp_path: Path, compression: str) -> None:
+    from rosbags.rosbag1 import Writer as Writer1
+
+    store = get_typestore(Stores.ROS1_NOETIC)
+    T = store.types
+    name = "std_msgs/msg/Float64MultiArray"
+    layout = T["std_msgs/msg/MultiArrayLayout"](dim=[], data_offset=0)
+    path = tmp_path / "x.bag"
+    w = Writer1(path)
+    if compression != "none":
+        w.set_compression(getattr(Writer1.CompressionFormat, compression.upper()))
+    w.chunk_threshold = 4096  # many chunks, overlapping in time
+    w.open()
+    conns = {t: w.add_connection(t, name, typestore=store) for t in ("/a", "/b")}
+    times = _times()
+    for i, (topic, t) in enumerate(times):
+        msg = T[name](layout=layout, data=np.arange(40, dtype=np.float64) + i)
+        w.write(conns[topic], t, store.serialize_ros1(msg, name))
+    w.close()
+    with AnyReader([path], default_typestore=store) as r:
+        want = [(c.topic, t, bytes(raw)) for c, t, raw in r.messages(connections=r.connections)]
+    with AnyReader([path], default_typestore=store) as r:
+        stream = ros1_messages(r, r.connections)
+        assert stream is not None
+        got = [(c.topic, t, bytes(raw)) for c, t, raw in stream]
+        # one topic alone, as the converter asks for a subset
+        only_a = ros1_messages(r, [c for c in r.connections if c.topic == "/a"])
+        assert only_a is not None
+        assert [m[1] for m in only_a] == [t for topic, t, _ in want if topic == "/a"]
+    assert len(got) == len(times) and got == want
+
+
+@pytest.mark.parametrize("storage", ["ros1", "mcap", "mcap-file"])
 @pytest.mark.parametrize(("encoding", "action_type"), [("rgb8", "float32"), ("bgr8", "twist"),
                                                         ("compressed-jpeg", "joint_state"),
                                                         ("rgb8", "pose_stamped")])
@@ -90,17 +128,18 @@ def test_conversion_is_the_same_as_through_rosbags(tmp_path: Path, storage: str,
     spec = ConvertSpec(topics=TopicsSpec(image=IMAGE_TOPIC, action=ACTION_TOPIC),
                        episodes=EpisodesSpec(reset_topic=RESET_TOPIC))
     used: list[bool] = []
-    real = rosbag_mod.indexed_messages
+    name = "ros1_messages" if storage == "ros1" else "mcap_messages"
+    real = getattr(rosbag_mod, name)
 
-    def spy(path: Path, conns: Any) -> Any:
-        stream = real(path, conns)
+    def spy(source: Any, conns: Any) -> Any:
+        stream = real(source, conns)
         used.append(stream is not None)
         return stream
 
-    monkeypatch.setattr(rosbag_mod, "indexed_messages", spy)
+    monkeypatch.setattr(rosbag_mod, name, spy)
     fast = convert_rosbag([bag.path], spec, tmp_path / "fast")
     assert used == [True]
-    monkeypatch.setattr(rosbag_mod, "indexed_messages", lambda path, conns: None)
+    monkeypatch.setattr(rosbag_mod, name, lambda source, conns: None)
     slow = convert_rosbag([bag.path], spec, tmp_path / "slow")
     assert [e.episode_id for e in fast.episodes] == [e.episode_id for e in slow.episodes]
     assert fast.messages == slow.messages and len(fast.episodes) == 2
@@ -119,9 +158,9 @@ def test_what_it_does_not_handle_goes_to_rosbags(tmp_path: Path) -> None:
         cut = tmp_path / "cut.mcap"
         data = path.read_bytes()
         cut.write_bytes(data[: len(data) // 2])  # no summary: rosbags' own scan
-        assert indexed_messages(cut, conns) is None
-        assert indexed_messages(tmp_path / "missing.mcap", conns) is None
-        assert indexed_messages(path, [*conns, conns[0]]) is None  # two on one topic
+        assert mcap_messages(cut, conns) is None
+        assert mcap_messages(tmp_path / "missing.mcap", conns) is None
+        assert mcap_messages(path, [*conns, conns[0]]) is None  # two on one topic
     assert mcap_file(tmp_path) is None  # a folder without metadata.yaml
     sqlite = make_bag(tmp_path / "sq", storage="sqlite3", frames=2)
     assert mcap_file(sqlite.path) is None
