@@ -115,3 +115,14 @@ def test_delta_of_positions_and_orientations() -> None:
     # names that are not an orientation are plain differences
     np.testing.assert_array_equal(delta(("a.x", "a.y", "a.z", "a.w"), np.zeros(4),
                                         np.ones(4)), np.ones(4))
+
+
+def test_message_constants_are_not_values() -> None:
+    log = get_typestore(Stores.ROS1_NOETIC).types["rosgraph_msgs/msg/Log"]
+    stamp = T["builtin_interfaces/msg/Time"](sec=1, nanosec=2)
+    msg = log(header=T["std_msgs/msg/Header"](stamp=stamp, frame_id=""), level=2, name="n",
+              msg="m", file="f", function="g", line=7, topics=[])
+    assert [n for n, _ in flatten(msg)] == ["level", "line"]  # not DEBUG, INFO, ...
+    fields = NumericFields("/rosout")
+    np.testing.assert_array_equal(fields(msg), [2, 7])
+    np.testing.assert_array_equal(fields(msg), [2, 7])  # the planned read too

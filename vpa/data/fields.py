@@ -59,13 +59,19 @@ def flatten(msg: Any, prefix: str = "") -> list[tuple[str, float]]:
     return out
 
 
+def _value_fields(msg: Any) -> list[dataclasses.Field[Any]]:
+    """The fields of a message that carry values: not its type name, not its constants
+    (rosbags' message classes declare constants as ``ClassVar`` fields, which a dataclass
+    built from string annotations lists among its fields)."""
+    return [f for f in dataclasses.fields(msg) if not f.name.startswith("__")
+            and not str(f.type).startswith(("ClassVar", "typing.ClassVar"))]
+
+
 def _walk(value: Any, path: str, out: list[tuple[str, float]]) -> None:
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
         if getattr(value, "__msgtype__", "") in SKIPPED_TYPES:
             return
-        for f in dataclasses.fields(value):
-            if f.name.startswith("__"):
-                continue
+        for f in _value_fields(value):
             _walk(getattr(value, f.name), f"{path}.{f.name}" if path else f.name, out)
     elif isinstance(value, np.ndarray):
         if value.dtype.kind in "biuf":
@@ -217,7 +223,7 @@ def _plan(msg: Any) -> list[tuple[tuple[str, ...], int]] | None:
             if getattr(value, "__msgtype__", "") in SKIPPED_TYPES:
                 return True
             return all(walk(getattr(value, f.name), (*attrs, f.name))
-                       for f in dataclasses.fields(value) if not f.name.startswith("__"))
+                       for f in _value_fields(value))
         if isinstance(value, np.ndarray):
             if value.dtype.kind in "biuf":
                 plan.append((attrs, int(value.size)))
