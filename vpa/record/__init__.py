@@ -6,8 +6,9 @@
 
 from vpa.record.episode import EpisodeResult, episode_id, episode_seeds, record_episode
 from vpa.record.policies import POLICIES, make_policy
-from vpa.record.recorder import RecordSummary, record
+from vpa.record.recorder import record
 from vpa.record.spec import RecorderSpec, check_env, load_spec, parse_spec
+from vpa.record.summary import RecordSummary
 
 __all__ = ["POLICIES", "EpisodeResult", "RecordSummary", "RecorderSpec", "check_env",
            "episode_id", "episode_seeds", "load_spec", "make_policy", "parse_spec", "record",

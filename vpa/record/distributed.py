@@ -33,8 +33,8 @@ from vpa.record.episode import (
     parse_episode_id,
     record_episode,
 )
-from vpa.record.recorder import RecordSummary
 from vpa.record.spec import RecorderSpec, check_env
+from vpa.record.summary import RecordSummary
 
 ABORTED_DIR = "aborted"
 
