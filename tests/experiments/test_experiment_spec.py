@@ -8,12 +8,13 @@ from pathlib import Path
 import pytest
 
 from vpa.errors import SpecError
-from vpa.experiments.runner import eval_config, train_config
 from vpa.experiments.spec import (
     SCHEDULE_FIELDS,
+    eval_config,
     find_experiment,
     load_experiment,
     repo_root,
+    train_config,
 )
 
 SHIPPED = sorted(p.stem for p in (repo_root() / "experiments").glob("*.toml"))

@@ -32,12 +32,7 @@ from typing import Any
 
 from vpa.config import first_difference
 from vpa.errors import RunMismatchError, SpecError
-from vpa.experiments.spec import (
-    EVAL_MODEL_REFERENCES,
-    MODEL_REFERENCES,
-    Experiment,
-    ModelJob,
-)
+from vpa.experiments.spec import Experiment, eval_config, train_config
 
 EXPERIMENT_JSON = "experiment.json"
 RUN_JSON = "run.json"
@@ -58,72 +53,6 @@ Say = Callable[[str], None]
 
 def _say(msg: str) -> None:
     print(f"[run] {msg}", file=sys.stderr, flush=True)
-
-
-# -- the configs of the stages -----------------------------------------------------------------
-
-
-def train_keys() -> list[str]:
-    """The keys of a ``[models.NAME]`` table: the TrainConfig fields less those the runner
-    sets, and ``data``."""
-    import dataclasses
-
-    from vpa.experiments.spec import JOB_FIELDS_SET_BY_RUNNER
-    from vpa.train.config import TrainConfig
-
-    return [f.name for f in dataclasses.fields(TrainConfig)
-            if f.name not in JOB_FIELDS_SET_BY_RUNNER] + ["data"]
-
-
-def train_config(job: ModelJob, *, preset: str, paths: Mapping[str, str], dataset: str,
-                 out: str, threads: int = 0) -> Any:
-    """The ``TrainConfig`` of one job (model references replaced by run folders).
-
-    Raises:
-        SpecError: an unknown key or a bad value.
-    """
-    from vpa.train import resolve
-
-    values = {k: v for k, v in job.values.items() if k not in ("model", "preset")}
-    for ref in MODEL_REFERENCES:
-        if values.get(ref):
-            values[ref] = paths[values[ref]]
-    return resolve(str(job.values["model"]), dataset, out, preset, threads=threads or None,
-                   **values)
-
-
-def eval_config(table: Mapping[str, Any], *, paths: Mapping[str, str],
-                datasets: Mapping[str, str], out: str, threads: int = 0) -> Any:
-    """The ``EvalConfig`` of the experiment's ``[eval]`` table (jobs replaced by run folders,
-    the dataset by its folder).
-
-    Raises:
-        SpecError: an unknown key or a bad value.
-    """
-    from vpa.evaluate.run import EvalConfig
-
-    values = dict(table)
-    for ref in EVAL_MODEL_REFERENCES:
-        if values.get(ref):
-            values[ref] = paths[values[ref]]
-    if values.get("dataset"):
-        values["dataset"] = datasets[values["dataset"]]
-    return EvalConfig.from_dict({**values, "out": out, "threads": threads})
-
-
-def check_eval(cfg: Any) -> None:
-    """Every method's act settings, checked before anything runs.
-
-    Raises:
-        SpecError: a bad suite, method or act setting.
-    """
-    from vpa.evaluate.run import act_config_for
-    from vpa.evaluate.suites import load_suite
-
-    domain = load_suite(cfg.suite).domain
-    for m in cfg.parsed_methods:
-        if not m.is_batch_rl:
-            act_config_for(domain, cfg, m, 0 if m.select == "hand" else -1)
 
 
 # -- machine and provenance -------------------------------------------------------------------

@@ -281,6 +281,71 @@ class Experiment:
         return resolve_spec_path(spec, self.path)
 
 
+# -- the configs of the stages -----------------------------------------------------------------
+
+
+def train_keys() -> list[str]:
+    """The keys of a ``[models.NAME]`` table: the TrainConfig fields less those the runner
+    sets, and ``data``."""
+    import dataclasses
+
+    from vpa.train.config import TrainConfig
+
+    return [f.name for f in dataclasses.fields(TrainConfig)
+            if f.name not in JOB_FIELDS_SET_BY_RUNNER] + ["data"]
+
+
+def train_config(job: ModelJob, *, preset: str, paths: Mapping[str, str], dataset: str,
+                 out: str, threads: int = 0) -> Any:
+    """The ``TrainConfig`` of one job (model references replaced by run folders).
+
+    Raises:
+        SpecError: an unknown key or a bad value.
+    """
+    from vpa.train import resolve
+
+    values = {k: v for k, v in job.values.items() if k not in ("model", "preset")}
+    for ref in MODEL_REFERENCES:
+        if values.get(ref):
+            values[ref] = paths[values[ref]]
+    return resolve(str(job.values["model"]), dataset, out, preset, threads=threads or None,
+                   **values)
+
+
+def eval_config(table: Mapping[str, Any], *, paths: Mapping[str, str],
+                datasets: Mapping[str, str], out: str, threads: int = 0) -> Any:
+    """The ``EvalConfig`` of the experiment's ``[eval]`` table (jobs replaced by run folders,
+    the dataset by its folder).
+
+    Raises:
+        SpecError: an unknown key or a bad value.
+    """
+    from vpa.evaluate.run import EvalConfig
+
+    values = dict(table)
+    for ref in EVAL_MODEL_REFERENCES:
+        if values.get(ref):
+            values[ref] = paths[values[ref]]
+    if values.get("dataset"):
+        values["dataset"] = datasets[values["dataset"]]
+    return EvalConfig.from_dict({**values, "out": out, "threads": threads})
+
+
+def check_eval(cfg: Any) -> None:
+    """Every method's act settings, checked before anything runs.
+
+    Raises:
+        SpecError: a bad suite, method or act setting.
+    """
+    from vpa.evaluate.run import act_config_for
+    from vpa.evaluate.suites import load_suite
+
+    domain = load_suite(cfg.suite).domain
+    for m in cfg.parsed_methods:
+        if not m.is_batch_rl:
+            act_config_for(domain, cfg, m, 0 if m.select == "hand" else -1)
+
+
 _CONFIG_HEAD = re.compile(r"^[a-z][a-z ]* config: ")
 
 
@@ -299,8 +364,6 @@ def _job_problems(name: str, table: Any, data: Mapping[str, Any],
         return [f"{where}: {', '.join(set_here)} are set by vpa run (the dataset by "
                 f"data = \"NAME\", the run folder OUT/models/{name}, threads by the "
                 "experiment's threads)"]
-    from vpa.experiments.runner import train_keys
-
     allowed = train_keys()
     unknown = [k for k in table if k not in allowed]
     if unknown:
@@ -321,8 +384,6 @@ def _job_problems(name: str, table: Any, data: Mapping[str, Any],
     if found:
         return found
     try:
-        from vpa.experiments.runner import train_config
-
         train_config(job, preset=str(job.values.get("preset", "small")),
                      paths={n: f"models/{n}" for n in models}, dataset="data", out="out")
     except SpecError as exc:
@@ -350,8 +411,6 @@ def _eval_problems(table: Mapping[str, Any], data: Mapping[str, Any],
     if found:
         return found
     try:
-        from vpa.experiments.runner import check_eval, eval_config
-
         check_eval(eval_config(table, paths={n: f"models/{n}" for n in models},
                                datasets={n: f"data/{n}" for n in data}, out="eval"))
     except SpecError as exc:
