@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from vpa.constants import PARTIAL_SUFFIX
+from vpa.evaluate.jobs import JobRunner, check_logged
 from vpa.log.dataset import move_aside
 from vpa.parallel import Backend
 
@@ -37,8 +38,6 @@ class TaskJobs:
 
 def eval_task(item: TaskJobs, attempt: int) -> list[Any]:
     """Run the executions of one task (on a worker); their ExecutionResults, in job order."""
-    from vpa.evaluate.run import _Runner
-
     if attempt > 0:
         for job in item.jobs:
             partial = Path(item.executions) / f"{job.episode_id}{PARTIAL_SUFFIX}"
@@ -52,7 +51,7 @@ def eval_task(item: TaskJobs, attempt: int) -> list[Any]:
             import torch
 
             torch.set_num_threads(threads)
-        runner = _RUNNERS[key] = _Runner(item.cfg, Path(item.executions), item.domain)
+        runner = _RUNNERS[key] = JobRunner(item.cfg, Path(item.executions), item.domain)
     return [runner.run(job) for job in item.jobs]
 
 
@@ -62,8 +61,6 @@ def run_jobs(backend: Backend, cfg: Any, executions: Path, aborted: Path, domain
 
     Every result is checked against its episode as the in-process loop does.
     """
-    from vpa.evaluate.run import _check_logged
-
     groups: dict[str, list[Any]] = {}
     for job in todo:
         groups.setdefault(job.task.task_id, []).append(job)
@@ -72,7 +69,7 @@ def run_jobs(backend: Backend, cfg: Any, executions: Path, aborted: Path, domain
     wins = runs = 0
     for i, results in backend.map(eval_task, items):
         for job, result in zip(items[i].jobs, results, strict=True):
-            _check_logged(result, job)
+            check_logged(result, job)
             wins += bool(result.success)
             runs += 1
         bar.set_postfix_str(f"success {wins}/{runs}")
