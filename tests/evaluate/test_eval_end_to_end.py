@@ -11,7 +11,8 @@ from support.evalkit import TEST_ACT
 
 from vpa.cli import main
 from vpa.errors import SpecError
-from vpa.evaluate.report import build_report, write_report
+from vpa.evaluate.report import build_report
+from vpa.evaluate.report_files import write_report
 from vpa.evaluate.run import EvalConfig, evaluate
 from vpa.log.dataset import list_episodes
 

@@ -10,7 +10,8 @@ from support.evalkit import write_execution
 
 from vpa.cli import main
 from vpa.errors import DatasetError
-from vpa.evaluate.report import build_report, write_report
+from vpa.evaluate.report import build_report
+from vpa.evaluate.report_files import write_report
 
 
 def _run(tmp_path: Path) -> Path:

@@ -23,7 +23,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``vpa report``."""
-    from vpa.evaluate.report import build_report, write_report
+    from vpa.evaluate.report import build_report
+    from vpa.evaluate.report_files import write_report
 
     report = build_report(args.run, progress=not args.json)
     paths = write_report(report, args.out, figure=not args.no_figure, strip=args.strip)

@@ -19,14 +19,15 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from vpa.evaluate.report import Report, build_report, write_report
+    from vpa.evaluate.report import Report, build_report
+    from vpa.evaluate.report_files import write_report
     from vpa.evaluate.run import EvalConfig, EvalResult, evaluate
     from vpa.evaluate.suites import Suite, load_suite, make_suite
 
 __all__ = ["EvalConfig", "EvalResult", "Report", "Suite", "build_report", "evaluate",
            "load_suite", "make_suite", "write_report"]
 
-_LAZY = {"Report": "report", "build_report": "report", "write_report": "report",
+_LAZY = {"Report": "report", "build_report": "report", "write_report": "report_files",
          "EvalConfig": "run", "EvalResult": "run", "evaluate": "run", "Suite": "suites",
          "load_suite": "suites", "make_suite": "suites"}
 

@@ -1,7 +1,7 @@
 """The evaluation report: every table computed from the execution episodes alone.
 
     report = build_report("runs/bw")            # reads runs/bw/executions/*.mcap
-    paths = write_report(report, "runs/bw")     # report.json, report.md, report.png
+    paths = write_report(report, "runs/bw")     # vpa.evaluate.report_files: .json .md .png
     print(report.markdown())
 
 Event-sourced: the report is a projection of the episodes. Delete ``report.*`` and rebuild
@@ -450,34 +450,3 @@ def build_report(run: str | Path, *, executions: Executions | None = None,
         else:
             executions = read_outcomes(folder)
     return Report(run_dir, executions, tables_of(executions.outcomes))
-
-
-def _write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
-def write_report(report: Report, out: str | Path | None = None, *, figure: bool = True,
-                 strip: int = 3) -> dict[str, Path]:
-    """Write ``report.json``, ``report.md`` and (with ``figure``) ``report.png``.
-
-    Args:
-        report: the report.
-        out: the folder (default: the run folder).
-        figure: draw the PNG (matplotlib).
-        strip: executions shown as plan-vs-execution strips in the figure.
-
-    Returns:
-        The paths written, by kind (``json``, ``markdown``, ``figure``).
-    """
-    folder = Path(out) if out is not None else report.run
-    folder.mkdir(parents=True, exist_ok=True)
-    paths = {"json": folder / REPORT_JSON, "markdown": folder / REPORT_MD}
-    _write_text(paths["json"], report.to_json())
-    _write_text(paths["markdown"], report.markdown())
-    if figure and report.outcomes:
-        from vpa.evaluate.figure import draw_figure
-
-        paths["figure"] = draw_figure(report, folder / REPORT_PNG, strip=strip)
-    return paths

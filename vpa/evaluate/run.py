@@ -40,7 +40,8 @@ from vpa.evaluate.config import DEFAULT_METHODS as DEFAULT_METHODS  # re-exporte
 from vpa.evaluate.config import EvalConfig as EvalConfig  # re-exported
 from vpa.evaluate.jobs import Job as Job  # re-exported
 from vpa.evaluate.jobs import JobRunner, act_config_for, check_logged, jobs_of
-from vpa.evaluate.report import EXECUTIONS_DIR, Report, build_report, write_report
+from vpa.evaluate.report import EXECUTIONS_DIR, Report, build_report
+from vpa.evaluate.report_files import write_report
 from vpa.evaluate.suites import Suite, load_suite
 from vpa.log.dataset import list_episodes, list_partials
 
