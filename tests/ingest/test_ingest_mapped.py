@@ -195,3 +195,29 @@ def test_a_corrupt_chunk_is_one_line_and_keeps_the_episodes_before_it(
     assert main(["convert", "rosbag", str(bag.path), "--image-topic", IMAGE_TOPIC,
                  "--out", str(tmp_path / "cli")]) == 2
     assert capsys.readouterr().err.count("\n") == 1
+
+
+@pytest.mark.parametrize("mode", ["MESSAGE", "FILE"])
+def test_a_bag_compressed_by_rosbag2_is_read_by_rosbags(tmp_path: Path, mode: str) -> None:
+    """rosbag2's own compression (each message, or the whole file, zstd) is undone by rosbags'
+    reader; a mapped read would hand on the compressed bytes."""
+    from rosbags.rosbag2 import StoragePlugin
+    from rosbags.rosbag2 import Writer as Writer2
+    from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
+    from support.datakit import expected_image, image_msg
+
+    path = tmp_path / "bag"
+    w = Writer2(path, version=9, storage_plugin=StoragePlugin.MCAP)
+    w.set_compression(getattr(CompressionMode, mode), CompressionFormat.ZSTD)
+    w.open()
+    conn = w.add_connection(IMAGE_TOPIC, "sensor_msgs/msg/Image", typestore=STORE)
+    frames = []
+    for i in range(3):
+        src, want = expected_image(i, "rgb8", 64, 64)
+        msgtype, msg = image_msg(STORE, False, src, "rgb8", 1_000_000_000 + i * 10**8, i)
+        w.write(conn, 1_000_000_000 + i * 10**8, bytes(STORE.serialize_cdr(msg, msgtype)))
+        frames.append(want)
+    w.close()
+    convert_rosbag([path], ConvertSpec(topics=TopicsSpec(image=IMAGE_TOPIC)), tmp_path / "out")
+    (ep,) = list_episodes(tmp_path / "out")
+    np.testing.assert_array_equal(EpisodeReader(ep).frames()[1], np.stack(frames))

@@ -286,6 +286,15 @@ def _first_fields(path: Path, reader: Any, topic: str, msgtype: str) -> str:
     return ""
 
 
+def _rosbag2_compressed(reader: Any) -> bool:
+    """Whether rosbag2 compressed the bag's messages or files itself (rosbags' reader undoes
+    that; a mapped read would not). True when it cannot tell."""
+    try:
+        return any(r.compression_mode for r in reader.readers)
+    except AttributeError:
+        return True
+
+
 def _typestore_name(reader: Any, msgtype: str) -> str:
     """The name a reader's typestore knows ``msgtype`` by (its canonical spelling, for bags
     that spell it otherwise)."""
@@ -414,7 +423,7 @@ class _BagConversion:
         fast = None  # views of a memory map where the bag allows (vpa/ingest/mapped.py)
         if not reader.is2:
             fast = ros1_messages(reader, conns)
-        elif not self.foreign:
+        elif not self.foreign and not _rosbag2_compressed(reader):
             file = mcap_file(self.path)
             fast = mcap_messages(file, conns) if file is not None else None
         it = fast if fast is not None else reader.messages(connections=conns)
