@@ -142,8 +142,8 @@ class NumericFields:
         if not self.seen:
             self.seen = tuple(named)
         if self._index is None:
-            if self.select and not all(any(n == s or n.startswith(s + ".") for n in named)
-                                       for s in self.select):
+            if self.select and not all(any(_selects(sel, n) for n in named)
+                                       for sel in self.select):
                 self.skipped += 1  # bind to the first message that has every selected joint
                 return None
             self._bind(tuple(named), "sensor_msgs/msg/JointState")
@@ -196,8 +196,7 @@ class NumericFields:
         else:
             index = []
             for sel in self.select:
-                hits = [i for i, n in enumerate(names)
-                        if n == sel or n.startswith(sel + ".") or n.startswith(sel + "[")]
+                hits = [i for i, n in enumerate(names) if _selects(sel, n)]
                 if not hits:
                     raise ConvertError(f"{self.topic}: field {sel!r} is not a numeric field of "
                                        f"{msgtype}; its numeric fields are {list(names)}")
@@ -205,6 +204,11 @@ class NumericFields:
         self._all = names
         self._index = index
         self.names = tuple(names[i] for i in index)
+
+
+def _selects(path: str, name: str) -> bool:
+    """Whether field ``path`` selects the field ``name`` (itself, or anything under it)."""
+    return name == path or name.startswith(path + ".") or name.startswith(path + "[")
 
 
 def _some(names: Sequence[str], n: int = 6) -> str:

@@ -33,12 +33,18 @@ from typing import Any
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
-_RECORD = struct.Struct("<BQ")
-_MESSAGE = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
-_CHUNK = struct.Struct("<QQQI")  # start, end, uncompressed size, uncompressed crc
-_U32 = struct.Struct("<I")
-_U64 = struct.Struct("<Q")
-OP_MESSAGE, OP_CHUNK = 0x05, 0x06
+from vpa.log.chunks import (
+    CHUNK,
+    MESSAGE,
+    OP_CHUNK,
+    OP_MESSAGE,
+    RECORD,
+    U32,
+    U64,
+    decompress,
+    read_string,
+)
+
 COMPRESSIONS = ("", "zstd", "lz4")
 
 
@@ -91,10 +97,10 @@ def _ros1(view: memoryview, entries: Iterator[Any], chunks: dict[int, Any], iden
                 current = entry.chunk_pos
             pos = entry.offset
             while True:
-                (hlen,) = _U32.unpack_from(data, pos)
+                (hlen,) = U32.unpack_from(data, pos)
                 fields = _ros1_header(data[pos + 4 : pos + 4 + hlen])
                 pos += 4 + hlen
-                (dlen,) = _U32.unpack_from(data, pos)
+                (dlen,) = U32.unpack_from(data, pos)
                 pos += 4
                 op = bytes(fields.get(b"op", b""))
                 if op != bytes([_ROS1_CONNECTION]):
@@ -103,7 +109,7 @@ def _ros1(view: memoryview, entries: Iterator[Any], chunks: dict[int, Any], iden
             if op != bytes([_ROS1_MSGDATA]) or pos + dlen > len(data):
                 raise MappedBagError(f"no message record where the index of the chunk at "
                                      f"byte {entry.chunk_pos} points")
-            (cid,) = _U32.unpack_from(fields[b"conn"])
+            (cid,) = U32.unpack_from(fields[b"conn"])
         except (struct.error, KeyError, ValueError, RuntimeError, OSError) as exc:
             raise MappedBagError(f"the chunk at byte {entry.chunk_pos} does not parse "
                                  f"({type(exc).__name__}: {exc})") from exc
@@ -115,7 +121,7 @@ def _ros1_header(buf: memoryview) -> dict[bytes, memoryview]:
     out = {}
     pos, stop = 0, len(buf)
     while pos < stop:
-        (n,) = _U32.unpack_from(buf, pos)
+        (n,) = U32.unpack_from(buf, pos)
         field = buf[pos + 4 : pos + 4 + n]
         eq = bytes(field[:32]).find(b"=")
         if eq < 0 or pos + 4 + n > stop:
@@ -182,23 +188,20 @@ def _chunk_messages(view: memoryview, ci: Any, wanted: dict[int, Any]
     offset = int(ci.chunk_start_offset)
     yield int(ci.message_start_time), offset, None, view[:0]
     try:
-        op, length = _RECORD.unpack_from(view, offset)
+        op, length = RECORD.unpack_from(view, offset)
         body = offset + 9
         if op != OP_CHUNK or body + length > len(view):
             raise MappedBagError(f"no chunk record at byte {offset}")
-        _, _, usize, crc = _CHUNK.unpack_from(view, body)
-        p = body + _CHUNK.size
-        (n,) = _U32.unpack_from(view, p)
-        kind = bytes(view[p + 4 : p + 4 + n]).decode()
-        p += 4 + n
-        (nbytes,) = _U64.unpack_from(view, p)
-        raw = _decompress(kind, view[p + 8 : p + 8 + nbytes], usize)
+        _, _, usize, crc = CHUNK.unpack_from(view, body)
+        kind, p = read_string(view, body + CHUNK.size)
+        (nbytes,) = U64.unpack_from(view, p)
+        raw = _records(kind, view[p + 8 : p + 8 + nbytes], usize)
         if len(raw) != usize or (crc and zlib.crc32(raw) != crc):
             raise MappedBagError(f"the chunk at byte {offset} fails its size or CRC check")
         records = memoryview(raw) if not isinstance(raw, memoryview) else raw
         found = []
         pos, stop = 0, len(records)
-        unpack_record, unpack_message = _RECORD.unpack_from, _MESSAGE.unpack_from
+        unpack_record, unpack_message = RECORD.unpack_from, MESSAGE.unpack_from
         while pos < stop:
             op, length = unpack_record(records, pos)
             end = pos + 9 + length
@@ -216,16 +219,11 @@ def _chunk_messages(view: memoryview, ci: Any, wanted: dict[int, Any]
     yield from found
 
 
-def _decompress(kind: str, data: memoryview, size: int) -> bytes | memoryview:
+def _records(kind: str, data: memoryview, size: int) -> bytes | memoryview:
+    """A chunk's records: a view of the map when it is not compressed."""
     if kind == "":
         return data
     try:
-        if kind == "zstd":
-            import zstandard
-
-            return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
-        import lz4.frame
-
-        return lz4.frame.decompress(data)
+        return decompress(kind, data, size)
     except Exception as exc:  # each codec raises its own error type for corrupt input
         raise MappedBagError(f"a {kind} chunk does not decompress ({exc})") from exc

@@ -515,9 +515,9 @@ class _BagConversion:
             self.latest_state = _Latest(serial=self.latest_state.serial)
 
     # --- frames --------------------------------------------------------------------------------
-    def _image(self, msgtype: str, t: int, raw: Any, topic: str) -> np.ndarray:
+    def _image(self, msgtype: str, t: int, raw: Any, topic: str, msg: Any = None) -> np.ndarray:
         try:
-            return self._decode(msgtype, raw, topic, t)
+            return self._decode(msgtype, raw, topic, t, msg)
         except ConvertError as exc:
             raise ConvertError(f"{self.path}: {topic} at {t} ns: {exc}") from exc
 
@@ -531,13 +531,17 @@ class _BagConversion:
                 f"{self.raw_shape[1]}x{self.raw_shape[0]}x{self.raw_shape[2]}; a bag's "
                 "images must all have one size (split the bag, or convert each part)")
 
-    def _decode(self, msgtype: str, raw: Any, topic: str, t: int) -> np.ndarray:
+    def _decode(self, msgtype: str, raw: Any, topic: str, t: int, msg: Any = None
+                ) -> np.ndarray:
+        """The pixels of one image message (``msg``: the message, when already deserialised)."""
         depth_max_m = self.spec.images.depth_max_m
-        if not self.foreign and canonical(msgtype) == RAW_IMAGE:
+        if msg is None and not self.foreign and canonical(msgtype) == RAW_IMAGE:
             fields = _parse_raw_image(memoryview(raw), self.ros1)
             if fields is not None:  # the fast path: no copy of the pixels
                 return decode_raw(*fields, depth_max_m=depth_max_m)
-        return decode_image(msgtype, self._deserialize(raw, msgtype, topic, t), depth_max_m)
+        if msg is None:
+            msg = self._deserialize(raw, msgtype, topic, t)
+        return decode_image(msgtype, msg, depth_max_m)
 
     def _preprocess(self, img: np.ndarray, topic: str, t: int) -> np.ndarray:
         try:
@@ -548,28 +552,28 @@ class _BagConversion:
     def _frame(self, msgtype: str, t: int, raw: Any) -> _Frame:
         """Decode, preprocess and PNG-encode one image (runs in a worker thread)."""
         topic = self.spec.topics.image
-        small = self._reduced_jpeg(msgtype, t, raw) if canonical(msgtype) in \
-            COMPRESSED_IMAGE_TYPES else None
-        if small is not None:
-            shape, img, pipeline = small
-            try:
-                frame = pipeline(img)
-            except ConvertError as exc:
-                raise ConvertError(f"{self.path}: {topic} at {t} ns: {exc}") from exc
-            return shape, frame, encode_png_fast(frame)
-        img = self._image(msgtype, t, raw, topic)
+        msg = None
+        if canonical(msgtype) in COMPRESSED_IMAGE_TYPES:
+            msg = self._deserialize(raw, msgtype, topic, t)  # once, whichever decode follows
+            small = self._reduced_jpeg(msg.data)
+            if small is not None:
+                shape, img, pipeline = small
+                try:
+                    frame = pipeline(img)
+                except ConvertError as exc:
+                    raise ConvertError(f"{self.path}: {topic} at {t} ns: {exc}") from exc
+                return shape, frame, encode_png_fast(frame)
+        img = self._image(msgtype, t, raw, topic, msg)
         frame = self._preprocess(img, topic, t)
         return img.shape, frame, encode_png_fast(frame)
 
-    def _reduced_jpeg(self, msgtype: str, t: int, raw: Any
-                      ) -> tuple[tuple[int, ...], np.ndarray, Preprocess] | None:
+    def _reduced_jpeg(self, data: Any) -> tuple[tuple[int, ...], np.ndarray, Preprocess] | None:
         """A JPEG frame decoded at the coarsest scale the preprocessing allows (its full-size
         shape, the pixels, the pipeline for them); None when it is decoded in full.
 
         Decoding is most of a JPEG conversion, and the final resize throws most of the
         pixels away: libjpeg's scaled IDCT skips that work (see docs/performance.md).
         """
-        data = self._deserialize(raw, msgtype, self.spec.topics.image, t).data
         header = jpeg_header(data)
         if header is None:
             return None

@@ -28,12 +28,13 @@ MAGIC = b"\x89MCAP0\r\n"
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 1, 2, 3, 4, 5, 6
 OP_ATTACHMENT, OP_METADATA, OP_DATA_END = 0x09, 0x0C, 0x0F
 
-_RECORD = struct.Struct("<BQ")
-_MESSAGE = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
-_CHUNK = struct.Struct("<QQQI")  # start, end, uncompressed size, uncompressed crc
-_U16 = struct.Struct("<H")
-_U32 = struct.Struct("<I")
-_U64 = struct.Struct("<Q")
+# MCAP record layouts (also read by vpa.ingest.mapped)
+RECORD = struct.Struct("<BQ")  # opcode, length
+MESSAGE = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+CHUNK = struct.Struct("<QQQI")  # start, end, uncompressed size, uncompressed crc
+U16 = struct.Struct("<H")
+U32 = struct.Struct("<I")
+U64 = struct.Struct("<Q")
 
 
 class FastReadUnsupported(Exception):
@@ -65,8 +66,9 @@ class ChunkMessages:
         return out
 
 
-def _string(buf: memoryview, pos: int) -> tuple[str, int]:
-    (n,) = _U32.unpack_from(buf, pos)
+def read_string(buf: memoryview, pos: int) -> tuple[str, int]:
+    """An MCAP string (u32 length, UTF-8) at ``pos``, and the position after it."""
+    (n,) = U32.unpack_from(buf, pos)
     end = pos + 4 + n
     if end > len(buf):
         raise FastReadUnsupported("string past its record")
@@ -74,17 +76,19 @@ def _string(buf: memoryview, pos: int) -> tuple[str, int]:
 
 
 def _string_map(buf: memoryview, pos: int) -> tuple[dict[str, str], int]:
-    (n,) = _U32.unpack_from(buf, pos)
+    (n,) = U32.unpack_from(buf, pos)
     pos += 4
     end = pos + n
     out: dict[str, str] = {}
     while pos < end:
-        key, pos = _string(buf, pos)
-        out[key], pos = _string(buf, pos)
+        key, pos = read_string(buf, pos)
+        out[key], pos = read_string(buf, pos)
     return out, end
 
 
-def _decompress(kind: str, data: memoryview, size: int) -> bytes:
+def decompress(kind: str, data: memoryview, size: int) -> bytes:
+    """The records of a chunk of compression ``kind`` ("", lz4, zstd) and uncompressed size
+    ``size``; each codec raises its own error for corrupt data."""
     if kind == "":
         return bytes(data)
     if kind == "lz4":
@@ -122,7 +126,7 @@ def read_chunks(path: str | Path) -> ChunkMessages:
 def _records(buf: memoryview, pos: int, stop: int, out: ChunkMessages, *, top: bool) -> None:
     """Parse records in ``buf[pos:stop]`` into ``out`` (chunks recursively)."""
     messages = out.messages
-    unpack_record, unpack_message = _RECORD.unpack_from, _MESSAGE.unpack_from
+    unpack_record, unpack_message = RECORD.unpack_from, MESSAGE.unpack_from
     while pos < stop:
         op, length = unpack_record(buf, pos)
         body = pos + 9
@@ -138,29 +142,29 @@ def _records(buf: memoryview, pos: int, stop: int, out: ChunkMessages, *, top: b
         elif op == OP_CHUNK:
             if not top:
                 raise FastReadUnsupported("a chunk inside a chunk")
-            _, _, size, crc = _CHUNK.unpack_from(buf, body)
-            kind, p = _string(buf, body + _CHUNK.size)
-            (n,) = _U64.unpack_from(buf, p)
-            raw = _decompress(kind, buf[p + 8 : p + 8 + n], size)
+            _, _, size, crc = CHUNK.unpack_from(buf, body)
+            kind, p = read_string(buf, body + CHUNK.size)
+            (n,) = U64.unpack_from(buf, p)
+            raw = decompress(kind, buf[p + 8 : p + 8 + n], size)
             if len(raw) != size or (crc and zlib.crc32(raw) != crc):
                 raise FastReadUnsupported(f"chunk at {pos}: size or CRC mismatch")
             _records(memoryview(raw), 0, len(raw), out, top=False)
         elif op == OP_CHANNEL:
-            (cid,) = _U16.unpack_from(buf, body)
-            topic, _ = _string(buf, body + 4)
+            (cid,) = U16.unpack_from(buf, body)
+            topic, _ = read_string(buf, body + 4)
             out.topics.setdefault(cid, topic)
         elif op == OP_ATTACHMENT and top:
             p = body + 16  # after log time and create time
-            name, p = _string(buf, p)
-            _, p = _string(buf, p)  # media type
-            (n,) = _U64.unpack_from(buf, p)
+            name, p = read_string(buf, p)
+            _, p = read_string(buf, p)  # media type
+            (n,) = U64.unpack_from(buf, p)
             out.attachments.append((name, bytes(buf[p + 8 : p + 8 + n])))
         elif op == OP_METADATA and top:
-            name, p = _string(buf, body)
+            name, p = read_string(buf, body)
             record, _ = _string_map(buf, p)
             out.metadata.setdefault(name, []).append(record)
         elif op == OP_DATA_END and top:
-            (crc,) = _U32.unpack_from(buf, body)
+            (crc,) = U32.unpack_from(buf, body)
             if crc and zlib.crc32(buf[:pos]) != crc:
                 raise FastReadUnsupported("data section CRC mismatch")
             return  # the summary section repeats what the data section had
