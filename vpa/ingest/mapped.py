@@ -34,15 +34,13 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
 from vpa.log.chunks import (
-    CHUNK,
     MESSAGE,
     OP_CHUNK,
     OP_MESSAGE,
     RECORD,
     U32,
-    U64,
+    chunk_parts,
     decompress,
-    read_string,
 )
 
 COMPRESSIONS = ("", "zstd", "lz4")
@@ -192,10 +190,8 @@ def _chunk_messages(view: memoryview, ci: Any, wanted: dict[int, Any]
         body = offset + 9
         if op != OP_CHUNK or body + length > len(view):
             raise MappedBagError(f"no chunk record at byte {offset}")
-        _, _, usize, crc = CHUNK.unpack_from(view, body)
-        kind, p = read_string(view, body + CHUNK.size)
-        (nbytes,) = U64.unpack_from(view, p)
-        raw = _records(kind, view[p + 8 : p + 8 + nbytes], usize)
+        kind, data, usize, crc = chunk_parts(view, body)
+        raw = _records(kind, data, usize)
         if len(raw) != usize or (crc and zlib.crc32(raw) != crc):
             raise MappedBagError(f"the chunk at byte {offset} fails its size or CRC check")
         records = memoryview(raw) if not isinstance(raw, memoryview) else raw

@@ -86,6 +86,15 @@ def _string_map(buf: memoryview, pos: int) -> tuple[dict[str, str], int]:
     return out, end
 
 
+def chunk_parts(buf: memoryview, body: int) -> tuple[str, memoryview, int, int]:
+    """(compression, compressed records, uncompressed size, uncompressed CRC) of the Chunk
+    record whose body starts at ``body``."""
+    _, _, size, crc = CHUNK.unpack_from(buf, body)
+    kind, p = read_string(buf, body + CHUNK.size)
+    (n,) = U64.unpack_from(buf, p)
+    return kind, buf[p + 8 : p + 8 + n], size, crc
+
+
 def decompress(kind: str, data: memoryview, size: int) -> bytes:
     """The records of a chunk of compression ``kind`` ("", lz4, zstd) and uncompressed size
     ``size``; each codec raises its own error for corrupt data."""
@@ -142,10 +151,8 @@ def _records(buf: memoryview, pos: int, stop: int, out: ChunkMessages, *, top: b
         elif op == OP_CHUNK:
             if not top:
                 raise FastReadUnsupported("a chunk inside a chunk")
-            _, _, size, crc = CHUNK.unpack_from(buf, body)
-            kind, p = read_string(buf, body + CHUNK.size)
-            (n,) = U64.unpack_from(buf, p)
-            raw = decompress(kind, buf[p + 8 : p + 8 + n], size)
+            kind, data, size, crc = chunk_parts(buf, body)
+            raw = decompress(kind, data, size)
             if len(raw) != size or (crc and zlib.crc32(raw) != crc):
                 raise FastReadUnsupported(f"chunk at {pos}: size or CRC mismatch")
             _records(memoryview(raw), 0, len(raw), out, top=False)
